@@ -28,38 +28,54 @@ from . import refine_bisect as rb
 
 
 def _outer_neighbours(nbh, fv, fs, edges):
-    """For directed edges ``(a, b)`` (e, 2): ``a'`` beyond ``a`` and ``b'`` beyond ``b`` (-1: none)."""
+    """For directed edges ``(a, b)`` (e, 2): ``a'`` beyond ``a`` and ``b'`` beyond ``b`` (-1: none).
+
+    ``a'`` is only defined at a regular vertex ``a``: four corners, all in quads, whose eight
+    (next, previous) corner neighbours are four distinct vertices seen twice each (the ring
+    around ``a``); ``a'`` is the ring vertex sharing no quad corner pair with ``b``. Vectorised
+    over the vertices: (g, 4) tables of each regular vertex's corner pairs.
+    """
     verts = np.unique(edges)
     nbh.cover(verts)
     corners, nxt, _ = rb.face_corners(fs, nbh.known)
     face = np.repeat(nbh.known, fs[nbh.known + 1] - fs[nbh.known])
-    size = fs[face + 1] - fs[face]
     prev_of = np.empty(len(corners), np.int64)
-    at = np.searchsorted(corners, nxt)  # corners are ascending: position of each next corner
-    prev_of[at] = corners
-    v, after, before = fv[corners], fv[nxt], fv[prev_of]
-    keep = np.isin(v, verts)
-    v, after, before, size = v[keep], after[keep], before[keep], size[keep]
-    order = np.argsort(v, kind="stable")
-    v, after, before, size = v[order], after[order], before[order], size[order]
+    prev_of[np.searchsorted(corners, nxt)] = corners  # corners are ascending
+    v = fv[corners]
+    keep = np.flatnonzero(np.isin(v, verts))
+    keep = keep[np.argsort(v[keep], kind="stable")]
+    v, after, before = v[keep], fv[nxt[keep]], fv[prev_of[keep]]
+    quad = (fs[face[keep] + 1] - fs[face[keep]]) == 4
     start = np.searchsorted(v, verts, side="left")
-    stop = np.searchsorted(v, verts, side="right")
-    across = {}  # (a, b) -> a'
-    for k, a in enumerate(verts.tolist()):
-        lo, hi = start[k], stop[k]
-        if hi - lo != 4 or np.any(size[lo:hi] != 4):
-            continue
-        pairs = list(zip(after[lo:hi].tolist(), before[lo:hi].tolist()))
-        ring = {x for pair in pairs for x in pair}
-        if len(ring) != 4 or any(sum(x in p for p in pairs) != 2 for x in ring):
-            continue  # a boundary or irregular vertex
-        for b in ring:
-            beside = {x for p in pairs if b in p for x in p}
-            (opposite,) = ring - beside
-            across[a, b] = opposite
-    a_out = np.array([across.get((a, b), -1) for a, b in edges.tolist()], np.int64)
-    b_out = np.array([across.get((b, a), -1) for a, b in edges.tolist()], np.int64)
-    return a_out, b_out
+    count = np.searchsorted(v, verts, side="right") - start
+    four = np.flatnonzero(count == 4)
+    at = start[four, None] + np.arange(4)
+    four, at = four[quad[at].all(axis=1)], at[quad[at].all(axis=1)]
+    centre = verts[four]
+    A, Bf = after[at], before[at]  # (g, 4) each corner's pair (next, previous) around ``centre``
+    s = np.sort(np.concatenate([A, Bf], axis=1), axis=1)
+    regular = np.all(s[:, ::2] == s[:, 1::2], axis=1) & np.all(s[:, 2::2] > s[:, 1:-1:2], axis=1)
+    centre, A, Bf, ring = centre[regular], A[regular], Bf[regular], s[regular, ::2]
+    # beside[g, j, k]: ring j and ring k are the two neighbours in one corner pair (or j == k)
+    lo, hi = np.minimum(A, Bf), np.maximum(A, Bf)
+    rj, rk = ring[:, :, None], ring[:, None, :]
+    pair_lo, pair_hi = np.minimum(rj, rk)[..., None], np.maximum(rj, rk)[..., None]
+    beside = np.any((pair_lo == lo[:, None, None, :]) & (pair_hi == hi[:, None, None, :]), axis=3)
+    beside |= np.eye(4, dtype=bool)
+    single = (~beside).sum(axis=2) == 1  # (g, 4): ring vertex j has exactly one opposite
+    opposite = ring[np.arange(len(ring))[:, None], np.argmax(~beside, axis=2)]
+    g, j = np.nonzero(single)
+    keys = (centre[g] << np.int64(32)) | ring[g, j]
+    order = np.argsort(keys)
+    keys, across = keys[order], opposite[g, j][order]
+
+    def lookup(a, b):
+        k = (a << np.int64(32)) | b
+        pos = np.minimum(np.searchsorted(keys, k), max(len(keys) - 1, 0))
+        hit = keys[pos] == k if len(keys) else np.zeros(len(k), bool)
+        return np.where(hit, across[pos] if len(keys) else -1, -1)
+
+    return lookup(edges[:, 0], edges[:, 1]), lookup(edges[:, 1], edges[:, 0])
 
 
 def _curve(a, b, a_out, b_out, s):
