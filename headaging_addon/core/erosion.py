@@ -128,6 +128,18 @@ class Polyline:
         self.tree = cKDTree(self.P)
         self.max_seg = float(self.seglen.max()) if len(self.seglen) else 0.0
 
+    def centres(self, spacing):
+        """Points of the line at most ``spacing`` apart along it (plus both ends): ``(C (c, 3), gap)``.
+
+        ``gap`` is the largest arc length between consecutive centres: every point within ``r``
+        of the line is within ``r + gap / 2`` of a centre (a few balls cover the line's
+        neighbourhood instead of one ball per sample).
+        """
+        steps = np.floor(self.cum / max(spacing, 1e-300)).astype(np.int64)
+        keep = np.flatnonzero(np.r_[True, steps[1:] != steps[:-1]])
+        keep = np.union1d(keep, [len(self.P) - 1])
+        return self.P[keep], float(np.diff(self.cum[keep]).max(initial=0.0))
+
     def closest(self, X):
         """For points ``X`` (q, 3): ``(dist, foot (q, 3), arc (q,), tangent (q, 3))``.
 
@@ -163,7 +175,8 @@ def band(surface, line, seed_faces, reach):
     """
     V = surface.V
     seeds = np.unique(_s.face_corners(surface, np.unique(seed_faces))[1])
-    region, visited = _s.ball_region(surface, line.P, reach + 0.5 * line.max_seg,
+    centres, gap = line.centres(0.5 * reach)
+    region, visited = _s.ball_region(surface, centres, reach + 0.5 * gap,
                                      lambda nb: line.closest(V[nb])[0] <= reach)
     region = np.union1d(region, seeds)
     r = len(region)

@@ -102,6 +102,13 @@ class RefineTopology:
     fingerprint: str
     vc_indptr: np.ndarray  # (n+1,) int64: corners of vertex v are vc_corners[vc_indptr[v]:vc_indptr[v+1]]
     vc_corners: np.ndarray  # (k,) corner indices grouped by vertex
+    # (n,) float64 all-inf work array for sparse targets, made on first use and always given back all-inf
+    _scratch: list = field(default_factory=list, repr=False, compare=False)
+
+    def target_scratch(self):
+        if not self._scratch:
+            self._scratch.append(np.full(self.n_verts, np.inf))
+        return self._scratch[0]
 
 
 def prepare_refinement(n_verts, face_verts, face_starts):
@@ -251,7 +258,11 @@ def plan_refinement(V, face_verts, face_starts, max_edge, *, min_angle_deg=None,
     ----------
     V : (n, 3) float, positions (object units).
     face_verts, face_starts : faces as in :mod:`.mesh`.
-    max_edge : (n,) float target edge length per vertex, object units (``inf`` = no target), or a scalar.
+    max_edge : (n,) float target edge length per vertex, object units (``inf`` = no target), or a scalar,
+        or a pair ``(verts (b,) int, values (b,) float)``: targets at those vertices only (the smallest
+        value where a vertex repeats), ``inf`` elsewhere. The pair keeps the cost of a plan on a
+        large mesh independent of its size (no (n,) pass; with ``topology``, an (n,) work array
+        kept on it is filled and given back).
     min_angle_deg : optional; raise :class:`MeshError` if an added triangle would have a smaller angle.
     topology : optional :class:`RefineTopology` made by :func:`prepare_refinement` from these very
         face arrays (only the counts are re-checked), so the call costs O(region) instead of
@@ -286,16 +297,22 @@ def plan_refinement(V, face_verts, face_starts, max_edge, *, min_angle_deg=None,
         raise TopologyMismatch("the prepared topology was made for another mesh "
                                f"({topology.n_verts} vertices, {topology.n_faces} faces; this one has "
                                f"{n} vertices, {len(face_starts) - 1} faces)")
-    target = np.broadcast_to(np.asarray(max_edge, dtype=np.float64), (n,)) if np.ndim(max_edge) == 0 \
-        else np.asarray(max_edge, dtype=np.float64)
-    if target.shape != (n,):
-        raise HeadagingError(f"max_edge must be a number or an ({n},) array, got shape {target.shape}")
-    if not np.all(target > 0):
+    verts, values = _sparse_targets(max_edge, n)
+    if not np.all(values > 0):
         raise HeadagingError("max_edge must be positive (use inf for no target); "
                              "it has zero, negative or NaN values")
     nbh = rb.Neighbourhood(n, face_verts, face_starts,
                            *(() if topology is None else (topology.vc_indptr, topology.vc_corners)))
-    bis = rb.Bisection(V, face_verts, face_starts, target, nbh, max_new_verts).run()
+    if verts is None:  # a dense (n,) array or a scalar
+        bis = rb.Bisection(V, face_verts, face_starts, values, nbh, max_new_verts).run()
+    else:
+        target = topology.target_scratch() if topology is not None else np.full(n, np.inf)
+        try:
+            np.minimum.at(target, verts, values)
+            bis = rb.Bisection(V, face_verts, face_starts, target, nbh, max_new_verts,
+                               candidates=np.unique(verts[np.isfinite(values)])).run()
+        finally:
+            target[verts] = np.inf
     if not len(bis.parents):
         return empty_plan(V, face_verts, face_starts, topology=topology)
     fingerprint = (topology.fingerprint if topology is not None
@@ -307,6 +324,28 @@ def plan_refinement(V, face_verts, face_starts, max_edge, *, min_angle_deg=None,
                         f"{plan.stats['worst_face']}, "
                         f"below min_angle_deg={min_angle_deg}")
     return plan
+
+
+def _sparse_targets(max_edge, n):
+    """``max_edge`` as ``(None, (n,) dense)`` or ``(verts (b,) int64, values (b,) float64)``."""
+    if isinstance(max_edge, tuple):
+        if len(max_edge) != 2:
+            raise HeadagingError("max_edge as a pair must be (vertex indices, target lengths)")
+        verts = np.asarray(max_edge[0]).reshape(-1)
+        values = np.asarray(max_edge[1], dtype=np.float64).reshape(-1)
+        if len(verts) and not np.issubdtype(verts.dtype, np.integer):
+            raise HeadagingError("max_edge vertex indices must be integers")
+        verts = verts.astype(np.int64)
+        if len(verts) != len(values):
+            raise HeadagingError(f"max_edge has {len(verts)} vertex indices but {len(values)} target lengths")
+        if len(verts) and (verts.min() < 0 or verts.max() >= n):
+            raise HeadagingError(f"max_edge vertex indices must be in 0..{n - 1}")
+        return verts, values
+    target = np.broadcast_to(np.asarray(max_edge, dtype=np.float64), (n,)) if np.ndim(max_edge) == 0 \
+        else np.asarray(max_edge, dtype=np.float64)
+    if target.shape != (n,):
+        raise HeadagingError(f"max_edge must be a number or an ({n},) array, got shape {target.shape}")
+    return None, target
 
 
 def _assemble(bis, n, fv, fs, fingerprint, smooth=False):

@@ -171,8 +171,9 @@ class Bisection:
     (activation order), ``region`` (the faces that had a too-long edge).
     """
 
-    def __init__(self, V, face_verts, face_starts, target, neighbourhood, max_new_verts):
+    def __init__(self, V, face_verts, face_starts, target, neighbourhood, max_new_verts, candidates=None):
         self.V, self.fv, self.fs, self.target = V, face_verts, face_starts, target
+        self.candidates = candidates  # sorted vertices with a finite target (None: scan ``target``)
         self.n = len(V)
         self.nbh = neighbourhood
         self.max_new = int(max_new_verts)
@@ -222,7 +223,8 @@ class Bisection:
         return int(np.count_nonzero(self.E.view("base") & ~self.E.view("alive")))
 
     def run(self):
-        candidates = np.flatnonzero(np.isfinite(self.target))
+        candidates = (np.flatnonzero(np.isfinite(self.target)) if self.candidates is None
+                      else self.candidates)
         self.nbh.cover(candidates)
         faces = self.nbh.known
         corners, nxt, owner = face_corners(self.fs, faces)

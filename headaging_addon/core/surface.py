@@ -194,7 +194,7 @@ def ball_region(surface, centres, radius, keep=None):
     if centres.shape[0] == 1:
         cand = np.asarray(hits[0], dtype=np.int64)
     else:
-        cand = np.unique(np.fromiter((i for h in hits for i in h), dtype=np.int64))
+        cand = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
     cand = np.sort(cand)
     examined = len(cand)
     if keep is not None and len(cand):
@@ -228,7 +228,7 @@ def local_graph(surface, region):
         faces = faces_around(surface, region)
         owner, cv = face_corners(surface, faces)
         inside = np.bincount(owner, mark[cv] < 0, minlength=len(faces)) == 0
-        sizes = np.diff(surface.face_starts)[faces]
+        sizes = surface.face_starts[faces + 1] - surface.face_starts[faces]
         local = mark[cv]
     finally:
         release(surface, region)

@@ -308,17 +308,20 @@ class _Patch:
         sizes = np.bincount(owner, minlength=len(faces))
         fv = np.concatenate([cv, plan.face_verts])
         fs = np.concatenate([[0], np.cumsum(sizes), len(cv) + plan.face_starts[1:]]).astype(np.int64)
-        new = np.arange(n, n + p, dtype=np.int64)
-        self.ids = np.unique(np.concatenate([fv, touched, new]))
-        self.fv = np.searchsorted(self.ids, fv)
+        # patch vertices: the base ones used here (sorted), then every new vertex in order
+        base = np.unique(np.concatenate([cv, plan.face_verts[plan.face_verts < n], touched]))
+        self.base = base
+        self.ids = np.concatenate([base, np.arange(n, n + p, dtype=np.int64)])
+        self.fv = np.where(fv < n, np.searchsorted(base, np.minimum(fv, n - 1)), fv - n + len(base))
         self.fs = fs
-        base, new_rows = self.ids[self.ids < n], self.ids[self.ids >= n] - n
-        W = plan.vert_weights[new_rows] if p else None
+        W = plan.vert_weights if p else None
         self.X = np.concatenate([surface.V[base], W @ surface.V if p else np.zeros((0, 3))])
         self.N = np.concatenate([surface.normals[base], _unit(W @ surface.normals) if p else np.zeros((0, 3))])
 
     def local(self, verts):
-        return np.searchsorted(self.ids, verts)
+        """Patch indices of refined-mesh vertices ``verts`` (all in the patch)."""
+        nb = len(self.base)
+        return np.where(verts < self.n, np.searchsorted(self.base, np.minimum(verts, self.n - 1)), verts - self.n + nb)
 
     def faces_touching(self, local_verts):
         """Faces (as fv, fs over patch indices) that use any of ``local_verts``."""
@@ -388,9 +391,7 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
     t = time.perf_counter()
     touched = np.unique(np.concatenate([ln[3] for ln in lines])) if lines else np.zeros(0, np.int64)
     if refine and lines:
-        max_edge = np.full(surface.n, np.inf)
-        for verts, target in targets:
-            np.minimum.at(max_edge, verts, target)
+        max_edge = (np.concatenate([v for v, _ in targets]), np.concatenate([t for _, t in targets]))
         plan = _refine.plan_refinement(surface.V, surface.face_verts, surface.face_starts, max_edge,
                                        topology=refine_topology(surface), smooth=smooth)
     else:
