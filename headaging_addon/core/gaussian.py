@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.fft
@@ -29,6 +30,12 @@ import scipy.fft
 BLENDER_TRUNCATE = 3.0
 DEFAULT_TRUNCATE = 4.0
 MODES = ("nearest", "reflect")
+# kernel radius (px) up to which direct convolution beats the DCT (4096^2 RGB, 2 cores:
+# radius 6 direct about half the DCT's time; radius 12 about equal)
+DIRECT_MAX_RADIUS = 8
+# DCT coefficients past the last one with a response above this are dropped: the blurred
+# image changes by at most 1e-4 (steps, noise, checkerboards in 0..1.5; tests/core/test_gaussian.py)
+PRUNE_EPS = 2e-4
 
 
 def kernel_radius(sigma, truncate=DEFAULT_TRUNCATE):
@@ -55,7 +62,8 @@ def _dct_response(n, weights):
     return np.fft.rfft(buf).real[:n].astype(np.float32)
 
 
-def gaussian_blur(image, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None):
+def gaussian_blur(image, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None,
+                  prune_eps=PRUNE_EPS):
     """Blur the first two axes of ``image`` with a Gaussian of ``sigma`` pixels.
 
     Parameters
@@ -66,60 +74,188 @@ def gaussian_blur(image, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", worke
     mode : ``"nearest"`` (clamp to edge, as Blender's compositor) or ``"reflect"``
         (half-sample symmetric, as scipy's ``reflect``; slightly faster: no padding).
     workers : threads for the transforms (default: all CPUs).
+    prune_eps : DCT coefficients past the last one whose kernel response exceeds this are
+        dropped (error at most about 1e-4 for images in 0..1.5); 0 keeps all of them
+        (exact to float32 round-off).
 
     Returns
     -------
     float32 array of the same shape.
     """
     a = np.asarray(image, dtype=np.float32)
-    flat = a.ndim == 2
-    if flat:
-        a = a[..., None]
-    # channels first, so each transform runs over contiguous rows (per-channel copies
-    # are several times faster than one np.moveaxis copy of an interleaved image)
-    planes = np.empty((a.shape[2],) + a.shape[:2], dtype=np.float32)
-    for i in range(a.shape[2]):
-        planes[i] = a[..., i]
-    out = gaussian_blur_planes(planes, sigma, truncate, mode, workers)
-    if flat:
-        return out[0]
+    if a.ndim == 2:
+        return np.ascontiguousarray(gaussian_blur_sources([a], sigma, truncate, mode, workers,
+                                                          prune_eps=prune_eps)[0])
+    low = gaussian_blur_sources([a[..., i] for i in range(a.shape[2])], sigma, truncate, mode, workers,
+                                prune_eps=prune_eps)
     result = np.empty(a.shape, dtype=np.float32)
     for i in range(a.shape[2]):
-        result[..., i] = out[i]
+        result[..., i] = low[i]
     return result
 
 
-def gaussian_blur_planes(planes, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None):
-    """Like :func:`gaussian_blur` for channel-first data: (c, h, w) float32 -> (c, h, w) float32.
+def gaussian_blur_planes(planes, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None,
+                         prune_eps=PRUNE_EPS):
+    """Like :func:`gaussian_blur` for channel-first data: (c, h, w) -> (c, h, w) float32
+    (a view with contiguous rows, see :func:`gaussian_blur_sources`)."""
+    planes = np.asarray(planes)
+    return gaussian_blur_sources(list(planes), sigma, truncate, mode, workers, prune_eps=prune_eps)
 
-    The fast path for several planes at once (no interleaving copies). With ``mode="nearest"``
-    the result is a view into a padded array (not C-contiguous)."""
+
+def gaussian_blur_sources(sources, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None,
+                          scale=None, prune_eps=PRUNE_EPS):
+    """Blur several images of one size at once, each read in place (no layout copies).
+
+    Kernels of radius up to :data:`DIRECT_MAX_RADIUS` are convolved directly (cheaper
+    there); wider ones go through the DCT, whose cost does not grow with sigma.
+
+    Parameters
+    ----------
+    sources : sequence of c arrays (h, w), any dtype and strides (e.g. the channel views
+        ``image[..., k]`` of an interleaved image).
+    sigma, truncate, mode, workers, prune_eps : as in :func:`gaussian_blur`.
+    scale : optional (h, w) array multiplying every source before the blur (the weights
+        of a normalised convolution), saving a temporary per source.
+
+    Returns
+    -------
+    (c, h, w) float32, possibly a view with contiguous rows into a padded buffer.
+    """
     if not sigma > 0:
         raise ValueError(f"sigma must be > 0, got {sigma}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     workers = workers or os.cpu_count() or 1
-    planes = np.asarray(planes, dtype=np.float32)
-    c, h, w = planes.shape
     weights = gaussian_kernel(sigma, truncate)
+    with ThreadPoolExecutor(workers) as pool:
+        if len(weights) // 2 <= DIRECT_MAX_RADIUS:
+            return _blur_direct(pool, sources, weights, mode, scale)
+        return _blur_dct(pool, sources, weights, mode, scale, workers, prune_eps)
+
+
+def _blur_direct(pool, sources, weights, mode, scale, rows_per_task=48):
+    """Separable convolution in cache-sized row blocks, one block per thread task:
+    (c, h, w) float32. Exact up to float32 round-off."""
+    h, w = np.shape(sources[0])
     r = len(weights) // 2
+    taps = weights.astype(np.float32)
+    row_of = _extended_index(h, r, mode)   # extended row p reads source row row_of[p]
+    col_of = _extended_index(w, r, mode)
+    out = np.empty((len(sources), h, w), dtype=np.float32)
+
+    def convolve(task):
+        i, r0 = task
+        r1 = min(r0 + rows_per_task, h)
+        rows = row_of[r0:r1 + 2 * r]
+        if r0 >= r and r1 + r <= h:  # an inner block: a plain slice, no gather
+            rows = slice(r0 - r, r1 + r)
+        block = np.array(sources[i][rows], dtype=np.float32)
+        if scale is not None:
+            block *= scale[rows]
+        wide = np.empty((r1 - r0, w + 2 * r), dtype=np.float32)
+        _symmetric_fir(block, taps, axis=0, out=wide[:, r:r + w])
+        wide[:, :r] = wide[:, col_of[:r] + r]
+        wide[:, r + w:] = wide[:, col_of[r + w:] + r]
+        _symmetric_fir(wide, taps, axis=1, out=out[i, r0:r1])
+
+    list(pool.map(convolve, [(i, r0) for i in range(len(sources)) for r0 in range(0, h, rows_per_task)]))
+    return out
+
+
+def _symmetric_fir(a, taps, axis, out):
+    """Valid part of the convolution of a 2-D block with a symmetric kernel along ``axis``,
+    written to ``out`` (2r shorter than ``a`` along ``axis``, r = len(taps) // 2)."""
+    r = len(taps) // 2
+    n = a.shape[axis] - 2 * r
+
+    def shifted(j):
+        return a[r + j:r + j + n] if axis == 0 else a[:, r + j:r + j + n]
+
+    np.multiply(shifted(0), taps[r], out=out)
+    pair = np.empty(out.shape, dtype=np.float32)
+    for j in range(1, r + 1):
+        np.add(shifted(-j), shifted(j), out=pair)
+        pair *= taps[r + j]
+        out += pair
+    return out
+
+
+def _extended_index(n, r, mode):
+    """(n + 2r,) source index of each sample of an axis extended by r on both sides."""
+    i = np.arange(-r, n + r)
     if mode == "nearest":
-        # the DCT reflects the padded array at its ends; an edge pad of p samples gives
-        # 2p + 1 constant samples beyond each original edge, enough for radius r
-        pad_y = _fast_pad(h, (r + 1) // 2)
-        pad_x = _fast_pad(w, (r + 1) // 2)
-        x = np.pad(planes, ((0, 0), pad_y, pad_x), mode="edge")
-    else:
-        pad_y = pad_x = (0, 0)
-        x = planes.copy()
-    coef = scipy.fft.dctn(x, type=2, axes=(1, 2), workers=workers, overwrite_x=True)
-    del x
-    coef *= _dct_response(coef.shape[1], weights)[:, None]
-    coef *= _dct_response(coef.shape[2], weights)[None, :]
-    out = scipy.fft.idctn(coef, type=2, axes=(1, 2), workers=workers, overwrite_x=True)
-    # a view into the padded result (rows stay contiguous; copying 4096^2 planes costs more
-    # than the callers' reads)
-    return out[:, pad_y[0]:pad_y[0] + h, pad_x[0]:pad_x[0] + w].astype(np.float32, copy=False)
+        return np.clip(i, 0, n - 1)
+    period = i % (2 * n)  # half-sample symmetric: ... 1 0 | 0 1 ... n-1 | n-1 n-2 ...
+    return np.where(period < n, period, 2 * n - 1 - period)
+
+
+def _blur_dct(pool, sources, weights, mode, scale, workers, prune_eps):
+    """Blur through the DCT-II: transform rows, then columns, multiply by the kernel's
+    response, transform back. Columns whose response (and that of every later one) is
+    below ``prune_eps`` are dropped after the row transform, so the column
+    transforms only run over the kept ones: about half the work at sigma = 64 px."""
+    h, w = np.shape(sources[0])
+    r = len(weights) // 2
+    # "nearest": the DCT reflects the padded array at its ends; an edge pad of p samples
+    # gives 2p + 1 constant samples beyond each original edge, enough for radius r
+    pad_y = _fast_pad(h, (r + 1) // 2) if mode == "nearest" else (0, 0)
+    pad_x = _fast_pad(w, (r + 1) // 2) if mode == "nearest" else (0, 0)
+    buf = np.empty((len(sources), h + sum(pad_y), w + sum(pad_x)), dtype=np.float32)
+    _fill_padded(pool, buf, sources, scale, pad_y, pad_x)
+    resp_y = _dct_response(buf.shape[1], weights)
+    resp_x = _dct_response(buf.shape[2], weights)
+    ky, kx = _kept(resp_y, prune_eps), _kept(resp_x, prune_eps)
+    scipy.fft.dct(buf, type=2, axis=2, workers=workers, overwrite_x=True)
+    low = buf[:, :, :kx]
+    low[...] = scipy.fft.dct(low, type=2, axis=1, workers=workers, overwrite_x=True)
+
+    def multiply(rows):
+        low[:, rows] *= resp_y[rows, None] * resp_x[None, :kx]
+
+    list(pool.map(multiply, _row_chunks(ky, kx)))
+    low[:, ky:] = 0.0
+    low[...] = scipy.fft.idct(low, type=2, axis=1, workers=workers, overwrite_x=True)
+    buf[:, :, kx:] = 0.0
+    scipy.fft.idct(buf, type=2, axis=2, workers=workers, overwrite_x=True)
+    return buf[:, pad_y[0]:pad_y[0] + h, pad_x[0]:pad_x[0] + w]
+
+
+def _kept(response, eps):
+    """Number of leading DCT coefficients to keep: up to the last one whose response
+    magnitude exceeds ``eps`` (the response of a truncated kernel ripples, so
+    the last crossing, not the first)."""
+    above = np.nonzero(np.abs(response) > eps)[0]
+    return int(above[-1]) + 1 if len(above) else 1
+
+
+def _fill_padded(pool, buf, sources, scale, pad_y, pad_x):
+    """Copy each source (times ``scale``) into the middle of its plane of ``buf`` and
+    repeat the edge rows and columns into the padding (clamp to edge)."""
+    h, w = np.shape(sources[0])
+    (y0, _), (x0, _) = pad_y, pad_x
+
+    def fill(rows):
+        dst = slice(rows.start + y0, rows.stop + y0)
+        for plane, src in zip(buf, sources):
+            body = plane[dst, x0:x0 + w]
+            if scale is None:
+                body[...] = src[rows]
+            else:
+                np.multiply(src[rows], scale[rows], out=body)
+            plane[dst, :x0] = body[:, :1]
+            plane[dst, x0 + w:] = body[:, -1:]
+
+    list(pool.map(fill, _row_chunks(h, w)))
+    for plane in buf:
+        plane[:y0] = plane[y0]
+        plane[y0 + h:] = plane[y0 + h - 1]
+
+
+def _row_chunks(h, w, pixels=1 << 18):
+    """Row slices of about ``pixels`` pixels each (small enough to stay in cache, many enough
+    to share among threads)."""
+    step = max(1, pixels // max(w, 1))
+    return [slice(r0, min(r0 + step, h)) for r0 in range(0, h, step)]
 
 
 def _fast_pad(n, p):

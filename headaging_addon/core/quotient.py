@@ -25,11 +25,14 @@ differ by at most 3e-3 (sRGB) for sigma <= 8 px, with under 0.1 % of pixels abov
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .colour import luminance, split_alpha
 from .errors import HeadagingError
-from .gaussian import BLENDER_TRUNCATE, gaussian_blur_planes
+from .gaussian import BLENDER_TRUNCATE, _row_chunks, gaussian_blur_sources
 
 DEFAULT_FLOOR = 1e-3       # linear; about 3/255 in sRGB: below it a reference pixel counts as black
 DEFAULT_RATIO_MAX = 4.0    # detail may at most quadruple the young colour
@@ -49,7 +52,9 @@ def validate_inputs(young, reference, sigma, mask=None, strength=1.0, mode="rgb"
     if young.shape != reference.shape:
         raise HeadagingError(f"young and reference differ in channel count ({young.shape} vs {reference.shape})")
     for name, img in (("young", young), ("reference", reference)):
-        if not np.isfinite(img).all():
+        # a finite sum proves every pixel finite (NaN and Inf propagate) at a fraction of
+        # the cost of isfinite; an overflowing sum falls back to the exact test
+        if not np.isfinite(np.sum(img)) and not np.isfinite(img).all():
             raise HeadagingError(f"the {name} image has NaN or infinite pixels")
     h, w = young.shape[:2]
     if not (np.isfinite(sigma) and 0 < sigma <= min(h, w)):
@@ -101,52 +106,43 @@ def quotient_transfer(young, reference, sigma, mask=None, strength=1.0, mode="rg
     m = validate_inputs(young, reference, sigma, mask, strength, mode, floor, ratio_max)
     if mask is None:
         m = None  # G*1 = 1: skip the mask plane and the normalisation
-    young = np.asarray(young, dtype=np.float32)
-    flat = young.ndim == 2
-    y3 = young[..., None] if flat else young
-    r3 = np.asarray(reference, dtype=np.float32)
-    r3 = r3[..., None] if flat else r3
+    y3, r3 = (np.asarray(a, dtype=np.float32) for a in (young, reference))
+    flat = y3.ndim == 2
+    if flat:
+        y3, r3 = y3[..., None], r3[..., None]
     yc, alpha = split_alpha(y3)
     rc, _ = split_alpha(r3)
     c = yc.shape[-1]
-    use_lum = mode == "luminance" and c == 3
     h, w = yc.shape[:2]
-    # channel-first planes: [Y, Rd(, M)] with Rd what the detail is taken from
-    nd = 1 if use_lum else c
-    planes = np.empty((c + nd + (m is not None), h, w), dtype=np.float32)
-    for k in range(c):
-        planes[k] = yc[..., k]
-    if use_lum:
-        planes[c] = luminance(rc)
-    else:
-        for k in range(c):
-            planes[c + k] = rc[..., k]
-    source = planes[:c + nd].copy()          # unmasked Y and Rd, needed after the blur
-    if m is not None:
-        planes[:-1] *= m
-        planes[-1] = m
-    low = gaussian_blur_planes(planes, sigma, truncate=truncate)
-    del planes
-    out = np.empty((h, w, c + (alpha is not None)), dtype=np.float32)
-    step = max(1, (1 << 20) // max(w, 1))  # about 1M pixels per chunk: stays in cache
-    for r0 in range(0, h, step):
-        rows = slice(r0, r0 + step)
-        y_src, rd = source[:c, rows], source[c:, rows]
-        y_low, r_low = low[:c, rows], low[c:c + nd, rows]
+    # what the detail is taken from: one grey plane, or each colour channel
+    rd = [luminance(rc)] if mode == "luminance" and c == 3 else [rc[..., k] for k in range(c)]
+    sources = [yc[..., k] for k in range(c)] + rd
+    with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
+        low = gaussian_blur_sources(sources, sigma, truncate=truncate, scale=m)
         if m is not None:
-            gm = np.maximum(low[-1, rows], MASK_EPS)
-            y_low = y_low / gm
-            r_low = r_low / gm
-        detail = rd / np.maximum(r_low, floor)
-        np.clip(detail, 0.0, ratio_max, out=detail)
-        aged = y_low * detail                   # (c, rows, w); detail broadcasts in luminance mode
-        aged -= y_src
-        aged *= strength if m is None else strength * m[rows]
-        aged += y_src
-        for k in range(c):
-            out[rows, :, k] = aged[k]
-    if alpha is not None:
-        out[..., -1] = alpha
+            low_m = gaussian_blur_sources([m], sigma, truncate=truncate)[0]
+        out = np.empty((h, w, c + (alpha is not None)), dtype=np.float32)
+
+        def combine(rows):
+            y_low, r_low = low[:c, rows], low[c:, rows]
+            if m is not None:
+                gm = np.maximum(low_m[rows], MASK_EPS)
+                y_low = y_low / gm
+                r_low = r_low / gm
+            detail = np.stack([d[rows] for d in rd]) / np.maximum(r_low, floor)
+            np.clip(detail, 0.0, ratio_max, out=detail)
+            aged = y_low * detail  # (c, rows, w); detail broadcasts in luminance mode
+            for k in range(c):
+                y_src = yc[rows, :, k]
+                a = aged[k]
+                a -= y_src
+                a *= strength if m is None else strength * m[rows]
+                a += y_src
+                out[rows, :, k] = a
+            if alpha is not None:
+                out[rows, :, -1] = alpha[rows]
+
+        list(pool.map(combine, _row_chunks(h, w)))
     return out[..., 0] if flat else out
 
 

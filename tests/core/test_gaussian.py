@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter
 
-from headaging_addon.core.gaussian import BLENDER_TRUNCATE, gaussian_blur, gaussian_kernel, kernel_radius
+from headaging_addon.core.gaussian import (
+    BLENDER_TRUNCATE, DIRECT_MAX_RADIUS, gaussian_blur, gaussian_kernel, kernel_radius,
+)
 
 
 def _scipy(image, sigma, truncate, mode):
@@ -21,16 +23,18 @@ def test_equals_direct_convolution(shape, sigma, mode):
     rng = np.random.default_rng(3)
     image = rng.random(shape).astype(np.float32)
     for truncate in (BLENDER_TRUNCATE, 4.0):
-        got = gaussian_blur(image, sigma, truncate=truncate, mode=mode)
+        expected = _scipy(image, sigma, truncate, mode)
+        got = gaussian_blur(image, sigma, truncate=truncate, mode=mode, prune_eps=0.0)
         assert got.shape == image.shape and got.dtype == np.float32
-        assert np.abs(got - _scipy(image, sigma, truncate, mode)).max() < 2e-6
+        assert np.abs(got - expected).max() < 2e-6
+        assert np.abs(gaussian_blur(image, sigma, truncate=truncate, mode=mode) - expected).max() < 1e-4
 
 
 def test_kernel_longer_than_the_image():
     """sigma close to the image size: the kernel radius exceeds the image, still exact."""
     image = np.random.default_rng(0).random((24, 30)).astype(np.float32)
     for mode in ("nearest", "reflect"):
-        got = gaussian_blur(image, 20.0, mode=mode)
+        got = gaussian_blur(image, 20.0, mode=mode, prune_eps=0.0)
         assert np.abs(got - _scipy(image, 20.0, 4.0, mode)).max() < 2e-6
 
 
@@ -77,3 +81,30 @@ def test_bad_sigma(sigma):
 def test_bad_mode():
     with pytest.raises(ValueError, match="mode"):
         gaussian_blur(np.zeros((8, 8), np.float32), 1.0, mode="wrap")
+
+
+@pytest.mark.parametrize("mode", ["nearest", "reflect"])
+def test_direct_path_on_an_image_smaller_than_the_kernel(mode):
+    """Radius 8 (the direct convolution) on a 5x7 image: the borders repeat or reflect
+    more than once, as scipy's do."""
+    image = np.random.default_rng(4).random((5, 7, 3)).astype(np.float32)
+    sigma = 8 / BLENDER_TRUNCATE
+    assert kernel_radius(sigma, BLENDER_TRUNCATE) <= DIRECT_MAX_RADIUS
+    got = gaussian_blur(image, sigma, truncate=BLENDER_TRUNCATE, mode=mode)
+    assert np.abs(got - _scipy(image, sigma, BLENDER_TRUNCATE, mode)).max() < 2e-6
+
+
+@pytest.mark.parametrize("sigma", [24.0, 64.0])
+def test_pruned_dct_stays_within_1e4(sigma):
+    """Dropping the coefficients past the kernel's last response above PRUNE_EPS changes a
+    blurred step image, noise and a fine checkerboard by less than 1e-4."""
+    n = 384
+    rng = np.random.default_rng(5)
+    steps = np.zeros((n, n), np.float32)
+    steps[:, n // 2:] = 1.0
+    steps[n // 3:] += 0.5
+    checker = ((np.indices((n, n)) // 3).sum(0) % 2).astype(np.float32)
+    for image in (steps, rng.random((n, n)).astype(np.float32), checker):
+        exact = gaussian_blur(image, sigma, truncate=BLENDER_TRUNCATE, prune_eps=0.0)
+        pruned = gaussian_blur(image, sigma, truncate=BLENDER_TRUNCATE)
+        assert 0 < np.abs(pruned - exact).max() < 1e-4  # > 0: coefficients were dropped
