@@ -1,8 +1,10 @@
 """Quotient-image skin aging: the DCT Gaussian and the full transfer on 4096x4096 RGB float32,
 against scipy.ndimage.gaussian_filter measured in the same run, and the compositor path.
 
-Targets (issue 4): Gaussian on 4096^2 RGB <= 1 s, sigma 2 vs 64 within 1.5x, >= 3x faster
-than scipy at sigma 32. The compositor is timed at 2048^2 and 4096^2 (with bpy, when present).
+Targets (issue 4): 4096^2 RGB <= 1 s (we hold the whole transfer to it, not only the
+Gaussian), sigma 2 vs 64 within 1.5x, >= 3x faster than scipy at sigma 32. Sigma 8 is
+printed too: the widest kernel the DCT cannot prune, so the slowest sigma. The compositor
+is timed at 2048^2 and 4096^2 (with bpy, when present).
 """
 
 import os
@@ -11,7 +13,7 @@ import time
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from headaging_addon.core.gaussian import gaussian_blur, kernel_radius
+from headaging_addon.core.gaussian import DIRECT_MAX_RADIUS, gaussian_blur, kernel_radius
 from headaging_addon.core.quotient import quotient_transfer
 
 N = 4096
@@ -43,9 +45,10 @@ def main():
           "ours: best of 3, scipy and compositor: one call")
     gaussian_blur(young, 8.0)  # warm up: FFT plans and first-touch page faults
     times = {}
-    for sigma in (2.0, 32.0, 64.0):
+    for sigma in (2.0, 8.0, 32.0, 64.0):
         times[sigma], _ = _timed(gaussian_blur, young, sigma, repeat=3)
-        print(f"  gaussian_blur sigma={sigma:>4.0f}: {times[sigma]:.3f} s")
+        path = "direct" if kernel_radius(sigma) <= DIRECT_MAX_RADIUS else "DCT"
+        print(f"  gaussian_blur sigma={sigma:>4.0f}: {times[sigma]:.3f} s ({path})")
     print(f"  sigma 64 / sigma 2 time ratio: {times[64.0] / times[2.0]:.2f} (target <= 1.5)")
     r = kernel_radius(32.0)
     t_scipy, ref_blur = _timed(gaussian_filter, young, (32.0, 32.0, 0), mode="nearest", radius=(r, r, 0))
@@ -53,9 +56,11 @@ def main():
     print(f"  scipy.ndimage.gaussian_filter sigma=32 (same kernel): {t_scipy:.3f} s -> "
           f"ours is {t_scipy / times[32.0]:.1f}x faster (target >= 3x); max |diff| {np.abs(ours - ref_blur).max():.1e}")
     del ref_blur, ours
-    for sigma in (2.0, 64.0):
-        t, _ = _timed(quotient_transfer, young, ref, sigma, repeat=3)
-        print(f"  quotient_transfer (numpy, no mask) sigma={sigma:>3.0f}: {t:.3f} s")
+    transfer = {}
+    for sigma in (2.0, 8.0, 64.0):
+        transfer[sigma], _ = _timed(quotient_transfer, young, ref, sigma, repeat=3)
+        print(f"  quotient_transfer (numpy, no mask) sigma={sigma:>3.0f}: {transfer[sigma]:.3f} s (target <= 1 s)")
+    print(f"  quotient_transfer sigma 64 / sigma 2 time ratio: {transfer[64.0] / transfer[2.0]:.2f} (target <= 1.5)")
     mask = np.ones(young.shape[:2], np.float32)
     mask[:, : N // 8] = 0
     t, _ = _timed(quotient_transfer, young, ref, 16.0, mask=mask, mode="luminance", repeat=3)

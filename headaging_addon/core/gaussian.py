@@ -1,12 +1,20 @@
-"""A Gaussian blur whose cost does not depend on sigma (DCT-domain multiplication).
+"""A Gaussian blur whose cost does not grow with sigma.
 
-Why the DCT: a type-II DCT diagonalises convolution with a symmetric kernel under
-half-sample symmetric ("reflect") boundaries, so one forward and one inverse transform
-per channel blur with any sigma, exactly (to float32 round-off) for the sampled kernel.
-Measured on a 2-core machine (bench/bench_texture.py), 4096x4096 RGB float32: about
-0.5 s at any sigma, against 10-13 s for ``scipy.ndimage.gaussian_filter`` at sigma=32.
+Two exact methods, chosen by the kernel radius r (the cheaper one wins):
+
+- r <= DIRECT_MAX_RADIUS: direct separable convolution in cache-sized row blocks on
+  all threads (a 13-tap kernel costs about half a DCT round trip);
+- wider: DCT-domain multiplication. A type-II DCT diagonalises convolution with a symmetric
+  kernel under half-sample symmetric ("reflect") boundaries, so one forward and one inverse
+  transform blur with any sigma. Rows are transformed first; columns whose response (and
+  every later one's) is below ``prune_eps`` are then dropped, so the column transforms run
+  over the kept ones only (22 % of them at sigma = 64 px on 4096 px), which changes the
+  result by less than 1e-4 (``prune_eps=0`` keeps everything: exact to float32 round-off).
+
+Measured on this 2-core machine (bench/bench_texture.py), 4096x4096 RGB float32: see the
+README's speed table; scipy.ndimage.gaussian_filter at sigma = 32 is 10-20x slower.
 Recursive filters (Deriche, Young-van Vliet) through ``scipy.signal.lfilter`` were
-measured at about 0.5 s per pass and need four passes; a padded FFT took about 1.1 s.
+measured at about 0.5 s per pass and need four passes; a padded FFT was slower than the DCT.
 
 Kernel: the sampled Gaussian ``w_j = exp(-j^2 / (2 sigma^2))`` for ``|j| <= ceil(truncate
 * sigma)``, normalised to sum 1 (the kernel of ``scipy.ndimage.gaussian_filter`` with

@@ -28,3 +28,35 @@ def test_quad_layout_from_corner_uvs_covers_its_rectangle_only():
     ys, xs = np.nonzero(mask)
     assert mask.sum() == 40 * 80 * 0.5 * 0.25
     assert xs.min() == 20 and xs.max() == 59 and ys.min() == 20 and ys.max() == 29
+
+
+def test_batches_and_degenerate_triangles_match_a_per_pixel_test(monkeypatch):
+    """Random triangles rasterised in many small batches equal a brute-force test of every
+    pixel centre against every triangle; a zero-area triangle covers nothing."""
+    from headaging_addon.core import uvmask
+
+    rng = np.random.default_rng(7)
+    tris = rng.random((40, 3, 2))
+    tris[5] = [[0.3, 0.3], [0.3, 0.3], [0.6, 0.6]]  # degenerate
+    values = rng.random((40, 3, 1))
+    monkeypatch.setattr(uvmask, "CANDIDATES", 500)
+    h, w = 30, 50
+    mask, img = rasterise_uv(tris, (h, w), values)
+    ys, xs = np.mgrid[0:h, 0:w]
+    px = np.stack([(xs + 0.5) / w, 1.0 - (ys + 0.5) / h], -1)  # pixel centres in UV
+    expected = np.zeros((h, w), bool)
+    last = np.full((h, w), -1)
+    for t, (a, b, c) in enumerate(tris):
+        m = np.array([b - a, c - a]).T
+        if abs(np.linalg.det(m)) < 1e-9:
+            continue
+        lam = np.linalg.solve(m, (px - a).reshape(-1, 2).T).T.reshape(h, w, 2)
+        inside = (lam >= -1e-7).all(-1) & (lam.sum(-1) <= 1 + 1e-7)
+        expected |= inside
+        last[inside] = t
+    assert (mask == expected).all()
+    t = last[mask]
+    a, b, c = tris[t, 0], tris[t, 1], tris[t, 2]
+    lam = np.linalg.solve(np.stack([b - a, c - a], -1), (px[mask] - a)[..., None])[..., 0]
+    weights = np.stack([1 - lam.sum(-1), lam[:, 0], lam[:, 1]], -1)
+    assert np.allclose(img[mask, 0], (weights * values[t, :, 0]).sum(-1), atol=1e-6)
