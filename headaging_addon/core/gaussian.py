@@ -215,17 +215,25 @@ def _blur_dct(pool, sources, weights, mode, scale, workers, prune_eps):
     ky, kx = _kept(resp_y, prune_eps), _kept(resp_x, prune_eps)
     scipy.fft.dct(buf, type=2, axis=2, workers=workers, overwrite_x=True)
     low = buf[:, :, :kx]
-    low[...] = scipy.fft.dct(low, type=2, axis=1, workers=workers, overwrite_x=True)
+    _in_place(scipy.fft.dct, low, axis=1, workers=workers)
 
     def multiply(rows):
         low[:, rows] *= resp_y[rows, None] * resp_x[None, :kx]
 
     list(pool.map(multiply, _row_chunks(ky, kx)))
     low[:, ky:] = 0.0
-    low[...] = scipy.fft.idct(low, type=2, axis=1, workers=workers, overwrite_x=True)
+    _in_place(scipy.fft.idct, low, axis=1, workers=workers)
     buf[:, :, kx:] = 0.0
     scipy.fft.idct(buf, type=2, axis=2, workers=workers, overwrite_x=True)
     return buf[:, pad_y[0]:pad_y[0] + h, pad_x[0]:pad_x[0] + w]
+
+
+def _in_place(transform, a, axis, workers):
+    """Type-II (i)DCT of ``a`` along ``axis`` into ``a`` itself (scipy writes into a strided
+    view when allowed to overwrite; the copy is only a fallback)."""
+    out = transform(a, type=2, axis=axis, workers=workers, overwrite_x=True)
+    if not np.shares_memory(out, a):
+        a[...] = out
 
 
 def _kept(response, eps):
