@@ -231,6 +231,8 @@ class Bisection:
         a, b = self.fv[corners], self.fv[nxt]
         too = lengths(self.V[a], self.V[b]) > np.minimum(self.target[a], self.target[b])
         self.region = np.unique(faces[owner[too]])
+        if not len(self.region):  # nothing too long: no vertex to add
+            return self
         self._activate(self.region)
         # the faces around the region usually join through the closure one by one; taking the
         # suitable ones in at once is cheaper (a face that receives no vertex is given back)

@@ -184,9 +184,11 @@ class WrinkleAging:
 
     plan: _refine.RefinementPlan
     erosion: np.ndarray  # (n + plan.n_new_verts,) float64, object units
-    wrinkles: list = field(default_factory=list)  # per wrinkle report dicts
+    # per wrinkle report dicts; their "seconds" hold path, band, factors and fold_check of that wrinkle
+    # and "refine", its share (by vertices added) of the one joint refinement plan
+    wrinkles: list = field(default_factory=list)
     specs: list = field(default_factory=list)  # WrinkleSpec.to_dict() of every spec given
-    seconds: dict = field(default_factory=dict)  # stages shared by all wrinkles
+    seconds: dict = field(default_factory=dict)  # stages shared by all wrinkles: prepare, refine (joint), total
     _moved: np.ndarray | None = field(default=None, repr=False, compare=False)
     # per enabled wrinkle name: (vertex ids, erosion) before combining; kept only in memory
     parts: dict = field(default_factory=dict, repr=False, compare=False)
@@ -428,13 +430,17 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
                     f"{s.depth * scale:.4g} (or make the wrinkle wider)", wrinkle=s.name, safe_depth=s.depth * scale)
         parts.append((ids, e))
         row["max_displacement"] = float(np.abs(e).max(initial=0.0))
-        row["seconds"].update({"refine": seconds["refine"], "factors": t1 - t0,
-                               "fold_check": time.perf_counter() - t1})
+        row["seconds"].update({"factors": t1 - t0, "fold_check": time.perf_counter() - t1})
     owner = np.argmin(near, axis=0) if lines else np.zeros(p, np.int64)  # counted under the nearest line
     for i, row in enumerate(rows):
         mine = np.flatnonzero(owner == i)
         row["vertices_added"] = int(len(mine))
         row["edges_split"] = _base_edges_split(surface, plan, mine)
+        # the one joint plan's time, shared by the vertices each wrinkle added (sums to the joint time)
+        share = len(mine) / p if p else 1.0 / len(rows)
+        sec = row["seconds"]
+        row["seconds"] = {"path": sec["path"], "band": sec["band"], "refine": seconds["refine"] * share,
+                          "factors": sec["factors"], "fold_check": sec["fold_check"]}
     erosion = _e.combine(parts, n + p)
     moved = np.unique(np.concatenate([ids[e != 0] for ids, e in parts])) if parts else np.zeros(0, np.int64)
     out_rows, it = [], iter(rows)

@@ -146,6 +146,20 @@ def test_two_wrinkles_never_overshoot(base):
     assert [w["name"] for w in a.wrinkles] == ["forehead", "lower"]
 
 
+def test_per_wrinkle_refine_time_is_its_share_of_the_one_joint_plan(base):
+    m, surf, _ = base
+    lower = [[-0.35, 7.85, 1.33], [0.35, 7.85, 1.33]]
+    a = plan_wrinkle_aging(m.V, m.face_verts, m.face_starts,
+                           [spec(), spec(name="lower", points=lower, width=0.5 * WIDTH)], surface=surf)
+    rows = a.wrinkles
+    assert [list(w["seconds"]) for w in rows] == [["path", "band", "refine", "factors", "fold_check"]] * 2
+    shares = [w["seconds"]["refine"] for w in rows]
+    assert sum(shares) == pytest.approx(a.seconds["refine"], rel=1e-9)  # not the joint time once per wrinkle
+    assert sum(w["vertices_added"] for w in rows) == a.plan.n_new_verts
+    big = int(np.argmax([w["vertices_added"] for w in rows]))
+    assert shares[big] == max(shares) and 0 < min(shares) < a.seconds["refine"]
+
+
 def test_no_refinement_keeps_the_mesh(base):
     m, surf, _ = base
     a = plan_wrinkle_aging(m.V, m.face_verts, m.face_starts, [spec()], surface=surf, refine=False)
