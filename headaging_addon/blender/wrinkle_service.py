@@ -19,7 +19,8 @@ What *Apply Aging* leaves on an object (see ``wrinkle_props`` for the stored dat
   ``Wrinkles`` for the wrinkles without a group and ``Wrinkles: <group>`` for the others
   (:func:`group_key_name`), value 1 = full depth: every vertex moved by its group's erosion
   along ``core.wrinkles.displacement_normals`` (the unrefined mesh's area-weighted vertex
-  normals, :func:`headaging_addon.core.mesh.vertex_normals`, interpolated to the new vertices
+  normals: ``SurfaceMesh.normals`` of the core run, :func:`headaging_addon.core.mesh.vertex_normals`
+  on a replay, the same formula to rounding, interpolated to the new vertices
   by the plan). Wrinkles combine by the core's rule within a group; group keys simply add;
 - a FLOAT POINT attribute ``headaging_erosion``: the displacement length per vertex of all
   enabled wrinkles together, in object units;
@@ -246,35 +247,53 @@ def set_wrinkles_from_spec(obj, entries):
 # ----------------------------------------------------------------------------- record storage
 
 _PACK_MIN = 64  # shorter lists stay readable JSON
+_BLOB = "@headaging-b64@"  # placeholder for a base64 text while the JSON around it is written
 
 
 def _packed_array(arr):
+    """``{"__ndarray__": dtype, "b64": text}`` of a 1-D numeric array, in the smallest exact dtype
+    of float32/float64 or int32/int64 (refinement weights are dyadic: float32 holds them exactly)."""
     arr = np.asarray(arr).reshape(-1)
-    small = arr.dtype.kind != "f" and (not len(arr) or (arr.min() >= -2**31 and arr.max() < 2**31))
-    dtype = "<f8" if arr.dtype.kind == "f" else "<i4" if small else "<i8"
+    if arr.dtype.kind == "f":
+        f4 = arr.astype("<f4")
+        dtype = "<f4" if np.array_equal(f4, arr) else "<f8"  # NaN compares unequal: kept as float64
+    else:
+        small = not len(arr) or (arr.min() >= -2**31 and arr.max() < 2**31)
+        dtype = "<i4" if small else "<i8"
     text = base64.b64encode(np.ascontiguousarray(arr, dtype=dtype).tobytes()).decode("ascii")
     return {"__ndarray__": dtype, "b64": text}
 
 
-def _pack(x):
+def _packed_or_list(arr):
+    """A 1-D array as :func:`_pack` would store its list: packed when long, else a plain list."""
+    arr = np.asarray(arr).reshape(-1)
+    return _packed_array(arr) if len(arr) >= _PACK_MIN else arr.tolist()
+
+
+def _pack(x, blobs=None):
+    """Long numeric lists of ``x`` packed; with ``blobs`` (a list), every base64 text is moved there
+    and replaced by a numbered placeholder (so the JSON encoder never scans it)."""
     if isinstance(x, dict):
-        return {k: _pack(v) for k, v in x.items()}
+        if blobs is not None and "__ndarray__" in x and isinstance(x.get("b64"), str):
+            blobs.append(x["b64"])
+            return {**x, "b64": f"{_BLOB}{len(blobs) - 1}{_BLOB}"}
+        return {k: _pack(v, blobs) for k, v in x.items()}
     if isinstance(x, list):
         if len(x) >= _PACK_MIN:
             arr = np.asarray(x)
             if arr.ndim == 1 and arr.dtype.kind in "iuf":
-                return _packed_array(arr)
-        return [_pack(v) for v in x]
+                return _pack(_packed_array(arr), blobs)
+        return [_pack(v, blobs) for v in x]
     return x
 
 
 def packed_aging_record(aging):
-    """``aging.to_dict()`` with the plan's arrays already packed (see :func:`encode_record`).
+    """``aging.to_dict()`` with its big arrays already packed (see :func:`encode_record`).
 
     Skips the round trip of the big arrays through Python lists: the record is made by the
-    core from a copy of the plan without its arrays, then every plan entry that is a list or
-    a sparse matrix in the core's layout is filled from the real plan's array of the same
-    name. ``decode_record(encode_record(...))`` of the result equals ``aging.to_dict()`` (tested).
+    core from a copy of the plan and erosion without their arrays, then every plan entry that
+    is a list or a sparse matrix in the core's layout, and the erosion, are filled from the real
+    arrays. ``decode_record(encode_record(...))`` of the result equals ``aging.to_dict()`` (tested).
     """
     from scipy import sparse
 
@@ -284,7 +303,7 @@ def packed_aging_record(aging):
         plan, vert_weights=sparse.csr_matrix((0, plan.n_base_verts)), removed_faces=z, face_verts=z,
         face_starts=np.zeros(1, dtype=np.int64), face_source=z,
         corner_weights=sparse.csr_matrix((0, plan.corner_weights.shape[1])))
-    record = dataclasses.replace(aging, plan=bare).to_dict()
+    record = dataclasses.replace(aging, plan=bare, erosion=np.zeros(len(aging.erosion)), _moved=None).to_dict()
     out = {}
     for key, value in record["plan"].items():
         real = getattr(plan, key, None)
@@ -292,21 +311,26 @@ def packed_aging_record(aging):
             out[key] = _packed_array(real)
         elif isinstance(value, dict) and sparse.issparse(real):
             real = real.tocsr()
+            real.sort_indices()  # as the core's to_dict writes it
             out[key] = {k: (_packed_array(getattr(real, k)) if isinstance(getattr(real, k, None), np.ndarray)
                             else list(real.shape) if k == "shape" else v) for k, v in value.items()}
         else:
             out[key] = value
     record["plan"] = out
+    moved = np.flatnonzero(aging.erosion)
+    record["erosion"].update(indices=_packed_or_list(moved),
+                             values=_packed_or_list(np.asarray(aging.erosion, dtype=np.float64)[moved]))
     return record
 
 
-def _unpack(x):
+def _unpack(x, arrays=False):
     if isinstance(x, dict):
         if "__ndarray__" in x:
-            return np.frombuffer(base64.b64decode(x["b64"]), dtype=x["__ndarray__"]).tolist()
-        return {k: _unpack(v) for k, v in x.items()}
+            arr = np.frombuffer(base64.b64decode(x["b64"]), dtype=x["__ndarray__"])
+            return arr.astype(arr.dtype.newbyteorder("=")) if arrays else arr.tolist()
+        return {k: _unpack(v, arrays) for k, v in x.items()}
     if isinstance(x, list):
-        return [_unpack(v) for v in x]
+        return [_unpack(v, arrays) for v in x]
     return x
 
 
@@ -314,14 +338,26 @@ def encode_record(record):
     """The aging record (``WrinkleAging.to_dict()``) as the compact text stored on objects.
 
     Long numeric lists become base64 of little-endian float64/int32/int64 (exact, and 2-5x faster to
-    write than JSON number text); :func:`decode_record` gives back the same dict.
+    write than JSON number text); :func:`decode_record` gives back the same dict. The base64 texts
+    are put into the JSON after it is written (the encoder would scan megabytes of them for
+    characters to escape; base64 has none).
     """
-    return json.dumps(_pack(record), separators=(",", ":"))
+    blobs = []
+    skeleton = json.dumps(_pack(record, blobs), separators=(",", ":"))
+    parts = skeleton.split(_BLOB)
+    if len(parts) != 2 * len(blobs) + 1 or parts[1::2] != [str(i) for i in range(len(blobs))]:
+        return json.dumps(_pack(record), separators=(",", ":"))  # the placeholder occurs in the data
+    parts[1::2] = blobs
+    return "".join(parts)
 
 
-def decode_record(text):
-    """Inverse of :func:`encode_record` (plain record JSON passes through unchanged)."""
-    return _unpack(json.loads(text))
+def decode_record(text, *, arrays=False):
+    """Inverse of :func:`encode_record` (plain record JSON passes through unchanged).
+
+    arrays: give packed lists as numpy arrays instead of Python lists (much faster for the core's
+    ``from_dict``; not equal to the dict with ``==``).
+    """
+    return _unpack(json.loads(text), arrays)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -353,14 +389,21 @@ def check_editable(obj):
 
 
 def is_aged(obj):
-    """True when ``obj`` carries headaging aging (own or transferred)."""
-    return obj is not None and obj.type == "MESH" and bool(obj.headaging_wrinkles.record)
+    """True when ``obj`` carries headaging aging (own or transferred).
+
+    Looks at the stored original first: reading the record (megabytes of text) costs
+    milliseconds, and panels and operator polls call this on every redraw.
+    """
+    if obj is None or obj.type != "MESH":
+        return False
+    wl = obj.headaging_wrinkles
+    return wl.original_mesh is not None or bool(wl.record)
 
 
 def _source_mesh(obj):
     """The mesh aging starts from: the stored original when aged, else the object's mesh."""
     wl = obj.headaging_wrinkles
-    if wl.record:
+    if is_aged(obj):
         if wl.original_mesh is None:
             raise HeadagingError(
                 f"{obj.name} has an aging record but its original mesh copy is missing; "
@@ -434,6 +477,24 @@ def _restore(obj, original):
     obj.data.update()
 
 
+def _replace_mesh(obj, mesh):
+    """Give ``obj`` the mesh datablock ``mesh`` in place of its own, which is deleted.
+
+    ``mesh`` takes the old one's name, material slots and custom properties (what the artist may
+    have changed on an aged mesh); its geometry and attributes are its own.
+    """
+    old = obj.data
+    name = old.name
+    mesh.materials.clear()
+    for mat in old.materials:
+        mesh.materials.append(mat)
+    for key in old.keys():
+        mesh[key] = old[key]
+    obj.data = mesh
+    bpy.data.meshes.remove(old)
+    mesh.name = name
+
+
 def group_key_name(group):
     """Name of the shape key that holds the wrinkles of ``group``: "Wrinkles" or "Wrinkles: <group>"."""
     return SHAPE_KEY if not group else f"{SHAPE_KEY}: {group}"
@@ -446,7 +507,7 @@ def is_wrinkle_key(name):
 
 def _sparse(erosion):
     nz = np.flatnonzero(erosion)
-    return {"indices": nz.tolist(), "values": erosion[nz].tolist()}
+    return {"indices": _packed_or_list(nz), "values": _packed_or_list(np.asarray(erosion, dtype=np.float64)[nz])}
 
 
 def record_groups(record, aging):
@@ -479,25 +540,29 @@ def _group_erosions(obj, aging):
             for group, names in groups.items()]
 
 
-def _write_aging(obj, src, aging, groups, record_text, source, timings):
+def _write_aging(obj, src, aging, groups, record_text, source, timings, base_normals=None):
     """Refine ``obj.data`` from ``src`` by ``aging.plan``; write the group shape keys, attribute and record.
 
-    groups: ``[(shape key name, erosion (n+p,))]``.
+    groups: ``[(shape key name, erosion (n+p,))]``. base_normals: (n, 3) area-weighted unit vertex
+    normals of ``src`` when already known (the core's ``SurfaceMesh.normals``), else computed here.
     """
     from ..core.wrinkles import displace, displacement_normals
 
     wl = obj.headaging_wrinkles
-    first = not wl.record
+    first = not is_aged(obj)
     n_before = len(src.vertices)
     backup = _make_backup(obj) if first else wl.original_mesh
     try:
         t = time.perf_counter()
-        V_base = meshio.get_positions(src)
-        fv_base, fs_base = meshio.get_faces(src)
-        base_normals = cmesh.vertex_normals(V_base, fv_base, fs_base)
+        if base_normals is None:
+            V_base = meshio.get_positions(src)
+            fv_base, fs_base = meshio.get_faces(src)
+            base_normals = cmesh.vertex_normals(V_base, fv_base, fs_base)
         if obj.data.shape_keys is not None:
             obj.shape_key_clear()
-        V2, fv2, fs2 = refine_apply.apply_plan(aging.plan, src, obj.data)
+        if src is not obj.data:  # re-apply: start again from a copy of the original
+            _replace_mesh(obj, src.copy())
+        V2, fv2, fs2 = refine_apply.apply_plan(aging.plan, obj)
         timings["bmesh_refine"] = time.perf_counter() - t
         t = time.perf_counter()
         erosion = np.asarray(aging.erosion, dtype=np.float64)
@@ -582,7 +647,8 @@ def apply_aging(obj, progress=None):
     if progress:
         progress(0.8, "writing the mesh")
 
-    report = _write_aging(obj, src, aging, [(key, e) for _, key, _, e in groups], text, "", timings)
+    report = _write_aging(obj, src, aging, [(key, e) for _, key, _, e in groups], text, "", timings,
+                          base_normals=surface.normals)
     if progress:
         progress(1.0, "done")
     timings["total"] = time.perf_counter() - started
@@ -623,7 +689,7 @@ def load_aging(record):
     from ..core.wrinkles import WrinkleAging
 
     if isinstance(record, str):
-        record = decode_record(record)
+        record = decode_record(record, arrays=True)
     return WrinkleAging.from_dict(record)
 
 
