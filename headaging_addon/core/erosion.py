@@ -127,6 +127,10 @@ class Polyline:
         self.length = float(self.cum[-1])
         self.tree = cKDTree(self.P)
         self.max_seg = float(self.seglen.max()) if len(self.seglen) else 0.0
+        # per segment, one array per coordinate (gathers of (q, c) candidate tables stay 2-D)
+        self._start = [np.ascontiguousarray(self.P[:-1, j]) for j in range(3)]
+        self._dir = [np.ascontiguousarray(self.seg[:, j]) for j in range(3)]
+        self._len2 = np.maximum(self.seglen * self.seglen, 1e-300)
 
     def centres(self, spacing):
         """Points of the line at most ``spacing`` apart along it (plus both ends): ``(C (c, 3), gap)``.
@@ -151,20 +155,20 @@ class Polyline:
         m = len(self.P)
         k = min(3, m)
         _, near = self.tree.query(X, k=k)
-        near = np.asarray(near).reshape(len(X), k)
-        cand = np.concatenate([near - 1, near], axis=1)
-        cand = np.clip(cand, 0, m - 2)
-        A = self.P[cand]
-        D = self.seg[cand]
-        L2 = np.maximum(np.einsum("qcj,qcj->qc", D, D), 1e-300)
-        u = np.clip(np.einsum("qcj,qcj->qc", X[:, None] - A, D) / L2, 0.0, 1.0)
-        F = A + u[..., None] * D
-        d = np.linalg.norm(X[:, None] - F, axis=2)
-        best = np.argmin(d, axis=1)
+        near = np.asarray(near, dtype=np.int64).reshape(len(X), k)
+        cand = np.clip(np.concatenate([near - 1, near], axis=1), 0, m - 2)  # (q, 2k) segment ids
+        # coordinate by coordinate on (q, 2k) tables: X - start, the foot parameter u, X - foot
+        x = [X[:, j, None] - self._start[j][cand] for j in range(3)]
+        dj = [self._dir[j][cand] for j in range(3)]
+        u = np.clip((x[0] * dj[0] + x[1] * dj[1] + x[2] * dj[2]) / self._len2[cand], 0.0, 1.0)
+        g = [x[j] - u * dj[j] for j in range(3)]
+        d2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
+        best = np.argmin(d2, axis=1)
         r = np.arange(len(X))
         s, ub = cand[r, best], u[r, best]
+        foot = self.P[s] + ub[:, None] * self.seg[s]
         tangent = self.seg[s] / np.maximum(self.seglen[s], 1e-300)[:, None]
-        return d[r, best], F[r, best], self.cum[s] + ub * self.seglen[s], tangent
+        return np.sqrt(d2[r, best]), foot, self.cum[s] + ub * self.seglen[s], tangent
 
 
 def band(surface, line, seed_faces, reach):
@@ -274,14 +278,38 @@ def face_tilt(X, Xd, face_verts, face_starts):
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
+def _cross(u, w):
+    """Row-wise cross product of (k, 3) arrays."""
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]
+    out[:, 1] = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
+    out[:, 2] = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+    return out
+
+
 def max_safe_scale(X, N, e, face_verts, face_starts, max_tilt=80.0, iterations=30):
     """Largest ``s`` in [0, 1] with every face tilting at most ``max_tilt`` under ``s * e``.
 
     ``X`` (q, 3) positions, ``N`` (q, 3) normals, ``e`` (q,) erosion, faces over local indices.
     Returns ``(scale, worst_tilt_at_full_depth)``; scale 1.0 when the full depth is safe.
     """
-    def worst(s):
-        return float(face_tilt(X, X + (s * e)[:, None] * N, face_verts, face_starts).max(initial=0.0))
+    from .mesh import corner_next
+
+    fv = np.asarray(face_verts, dtype=np.int64)
+    starts = np.asarray(face_starts, dtype=np.int64)
+    if len(starts) < 2:
+        return 1.0, 0.0
+    a, b = fv, fv[corner_next(starts)]
+    move = e[:, None] * N
+    A, B, dA, dB = X[a], X[b], move[a], move[b]
+    n0 = np.add.reduceat(_cross(A, B), starts[:-1], axis=0)
+    len0 = np.sqrt(np.einsum("ij,ij->i", n0, n0))
+
+    def worst(s):  # largest face tilt (degrees) under s * e: normals by Newell's sum, as face_tilt
+        n1 = np.add.reduceat(_cross(A + s * dA, B + s * dB), starts[:-1], axis=0)
+        den = len0 * np.sqrt(np.einsum("ij,ij->i", n1, n1))
+        c = np.where(den > 0, np.einsum("ij,ij->i", n0, n1) / np.where(den > 0, den, 1.0), -1.0)
+        return float(np.degrees(np.arccos(np.clip(c.min(initial=1.0), -1.0, 1.0))))
 
     full = worst(1.0)
     if full <= max_tilt:
