@@ -1,13 +1,15 @@
-"""*Apply Aging* with 10 wrinkles on a subdivided hm08 head inside Blender (issue 3: under 0.5 s).
+"""*Apply Aging* with 10 wrinkles on a subdivided hm08 head inside Blender (issue 3: under 0.5 s on 50k).
 
 The head is ``sample_blends/hm08_head.blend`` (else ``../shared/assets/hm08/head_skin.obj`` in
 metres), subdivided with ``cuts=3`` (every quad into 16: about 68k vertices, above the
-issue's 50k). The ten wrinkles (forehead, glabella, crow's feet, nasolabial folds, neck) are
-placed by hm08 vertex index (subdivision keeps the original indices) with the add-on's
-default depth, width and taper. Printed: the time of the operator's work split into the
-core (path, band, refinement plan, erosion) and the Blender side (bmesh replay, normals,
-shape keys, record), and the ratio against a baseline measured in the same run: one bmesh
-round trip (``from_mesh`` + ``to_mesh``) of the same mesh, the least any bmesh-based apply costs.
+issue's 50k), then the same head with the back of the skull cut away down to 50k vertices (the
+face, where the wrinkles are, is untouched). The ten wrinkles (forehead, glabella, crow's feet,
+nasolabial folds, neck) are placed on hm08 vertices (subdivision keeps the original indices; on
+the cut head they are found again by position) with the add-on's default depth, width and taper.
+Printed per head: the time of the operator's work split into the core (path, band, refinement
+plan, erosion) and the Blender side (mesh refinement from arrays, normals, shape keys, record),
+and the ratio against a baseline measured in the same run: one bmesh round trip
+(``from_mesh`` + ``to_mesh``) of the same mesh, about what any bmesh-based apply costs at least.
 """
 
 import sys
@@ -74,49 +76,89 @@ def _bmesh_round_trip(mesh):
     return time.perf_counter() - t
 
 
+def _crop(obj, keep):
+    """Delete the vertices at the back of the head (largest y; the face looks along -y) until about ``keep`` remain."""
+    import bmesh
+    import numpy as np
+
+    from headaging_addon.blender import meshio
+
+    y = meshio.get_positions(obj.data)[:, 1]
+    limit = np.sort(y)[keep]
+    bm = bmesh.new()
+    bm.from_mesh(obj.data)
+    bmesh.ops.delete(bm, geom=[v for v in bm.verts if v.co.y >= limit], context="VERTS")
+    bm.to_mesh(obj.data)
+    bm.free()
+    obj.data.update()
+
+
+def _add_wrinkles(obj, points):
+    """Add the wrinkles through ``points`` ({name: (p, 3)}), each on the mesh vertex at that position."""
+    import numpy as np
+
+    from headaging_addon.blender import meshio
+    from headaging_addon.blender import wrinkle_service as ws
+
+    V = meshio.get_positions(obj.data)
+    obj.headaging_wrinkles.items.clear()
+    for name, P in points.items():
+        verts = [int(np.argmin(np.linalg.norm(V - p, axis=1))) for p in P]
+        assert np.array_equal(V[verts], P), f"{name}: a control vertex was cut away"
+        ws.add_wrinkle(obj, V[verts], vertices=verts, name=name)
+
+
+def _measure(obj, label):
+    from headaging_addon.blender import wrinkle_service as ws
+
+    first = obj.headaging_wrinkles.items[0]
+    print(f"{label}: {len(obj.data.vertices)} vertices, {len(obj.data.polygons)} faces, "
+          f"{len(obj.headaging_wrinkles.items)} wrinkles (depth/width/taper {first.depth * 1e3:.2f}/"
+          f"{first.width * 1e3:.2f}/{first.taper * 1e3:.2f} mm)")
+    baseline = min(_bmesh_round_trip(obj.data) for _ in range(RUNS))
+    best = None
+    for _ in range(RUNS):
+        if ws.is_aged(obj):
+            ws.clear_aging(obj)
+        t = time.perf_counter()
+        report = ws.apply_aging(obj)
+        total = time.perf_counter() - t
+        if best is None or total < best[0]:
+            best = (total, report)
+    total, report = best
+    tm = report["timings"]
+    print(f"  apply_aging: {total * 1e3:.0f} ms (target 500 ms), {report['vertices_added']} vertices added")
+    print(f"  core {tm['core'] * 1e3:.0f} ms | blender {tm['blender'] * 1e3:.0f} ms: "
+          + ", ".join(f"{k} {tm[k] * 1e3:.0f} ms" for k in
+                      ("read_mesh", "record_json", "refine_mesh", "normals_displace", "shape_key_record")))
+    stages = {}
+    for w in report["wrinkles"]:
+        for k, v in w.get("seconds", {}).items():
+            stages[k] = stages.get(k, 0.0) + v
+    print("  core stages (summed over wrinkles): "
+          + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in stages.items()))
+    print(f"  baseline bmesh round trip: {baseline * 1e3:.1f} ms; apply / baseline = {total / baseline:.1f}x, "
+          f"blender side / baseline = {tm['blender'] / baseline:.1f}x")
+    ws.clear_aging(obj)
+
+
 def main():
     import bpy
 
     import headaging_addon
     from headaging_addon.blender import meshio
-    from headaging_addon.blender import wrinkle_service as ws
 
     headaging_addon.register()
     try:
         obj = _head(bpy)
         _subdivide(obj, CUTS)
         V = meshio.get_positions(obj.data)
-        for name, verts in WRINKLES.items():
-            ws.add_wrinkle(obj, V[verts], vertices=verts, name=name)
-        first = obj.headaging_wrinkles.items[0]
-        print(f"head: {len(obj.data.vertices)} vertices, {len(obj.data.polygons)} faces, {len(WRINKLES)} "
-              f"wrinkles (depth/width/taper {first.depth * 1e3:.2f}/{first.width * 1e3:.2f}/"
-              f"{first.taper * 1e3:.2f} mm)")
-        baseline = min(_bmesh_round_trip(obj.data) for _ in range(RUNS))
-        best = None
-        for _ in range(RUNS):
-            if ws.is_aged(obj):
-                ws.clear_aging(obj)
-            t = time.perf_counter()
-            report = ws.apply_aging(obj)
-            total = time.perf_counter() - t
-            if best is None or total < best[0]:
-                best = (total, report)
-        total, report = best
-        tm = report["timings"]
-        print(f"apply_aging: {total * 1e3:.0f} ms (target 500 ms), {report['vertices_added']} vertices added")
-        print(f"  core {tm['core'] * 1e3:.0f} ms | blender {tm['blender'] * 1e3:.0f} ms: "
-              + ", ".join(f"{k} {tm[k] * 1e3:.0f} ms" for k in
-                          ("read_mesh", "record_json", "bmesh_refine", "normals_displace",
-                           "shape_key_record")))
-        stages = {}
-        for w in report["wrinkles"]:
-            for k, v in w.get("seconds", {}).items():
-                stages[k] = stages.get(k, 0.0) + v
-        print("  core stages (summed over wrinkles): "
-              + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in stages.items()))
-        print(f"baseline bmesh round trip: {baseline * 1e3:.1f} ms; "
-              f"apply / baseline = {total / baseline:.1f}x")
+        points = {name: V[verts] for name, verts in WRINKLES.items()}
+        _add_wrinkles(obj, points)
+        _measure(obj, f"hm08 head, cuts={CUTS}")
+        _crop(obj, 50_000)
+        _add_wrinkles(obj, points)
+        _measure(obj, f"hm08 head, cuts={CUTS}, back of the head cut away")
     finally:
         headaging_addon.unregister()
 

@@ -131,7 +131,7 @@ def _segment_of(si, sj):
     return pair
 
 
-def refined_edges(plan, face_verts, face_starts, edges, corner_edges, *, sources=True):
+def refined_edges(plan, face_verts, face_starts, edges, corner_edges, *, sources=True, kept=None):
     """Edges of the refined mesh, consistent with :func:`core.refine.apply_faces`.
 
     edges: (e, 2) int base edges; corner_edges: (k,) int base edge of each corner.
@@ -140,7 +140,8 @@ def refined_edges(plan, face_verts, face_starts, edges, corner_edges, *, sources
     creates them for the added faces; ``edge_source`` is the base edge an edge lies on (itself when
     kept, the split edge for a half; -1 for an edge inside a base face), ``edge_face`` the base face
     an edge with no ``edge_source`` lies inside (-1 for the others); both ``None`` when
-    ``sources`` is false (they cost about a third of the time).
+    ``sources`` is false (they cost about a third of the time). kept: :func:`kept_corners` when
+    already known.
     """
     fv = np.asarray(face_verts, dtype=np.int64)
     fs = np.asarray(face_starts, dtype=np.int64)
@@ -157,10 +158,12 @@ def refined_edges(plan, face_verts, face_starts, edges, corner_edges, *, sources
     removed = np.asarray(plan.removed_faces, dtype=np.int64)
     candidates = np.unique(ce[_face_corners(fs, removed)])
     lookup = _EdgeLookup(E[candidates], candidates, n2)
-    base_of = lookup(key)
+    base_of = np.full(len(key), -1, dtype=np.int64)
+    old_ends = np.flatnonzero((a < plan.n_base_verts) & (b < plan.n_base_verts))  # new vertices: new edges
+    base_of[old_ends] = lookup(key[old_ends])
     found = base_of >= 0
 
-    kc = kept_corners(plan, fs)
+    kc = kept_corners(plan, fs) if kept is None else kept
     used = np.zeros(len(E), dtype=bool)
     used[ce[kc]] = True
     used[base_of[found]] = True
@@ -335,21 +338,23 @@ def apply_plan(plan, obj, mesh=None):
     n, e, k, m = len(mesh.vertices), len(mesh.edges), len(mesh.loops), len(mesh.polygons)
     refine.check_topology(plan, n, fv, fs)
     V = meshio.get_positions(mesh)
-    fv2, fs2 = refine.apply_faces(plan, fv, fs)
     if plan.is_empty:
-        return V, fv2, fs2
+        return V, fv, fs
+    kc = kept_corners(plan, fs)
+    kf = kept_faces(plan)
+    fv2 = np.concatenate([fv[kc], plan.face_verts]).astype(np.int64)  # as core.refine.apply_faces
+    fs2 = np.concatenate([fs[:1], np.cumsum(fs[kf + 1] - fs[kf]), len(kc) + plan.face_starts[1:]])
 
     E = _int_attr(mesh, ".edge_verts", e, 2)
     ce = _int_attr(mesh, ".corner_edge", k)
     edge_layers = any(a.domain == "EDGE" and a.name not in _STRUCTURE for a in mesh.attributes)
-    E2, ce2, edge_src, edge_face = refined_edges(plan, fv, fs, E, ce, sources=edge_layers)
+    E2, ce2, edge_src, edge_face = refined_edges(plan, fv, fs, E, ce, sources=edge_layers, kept=kc)
     p, e2, k2, m2 = plan.n_new_verts, len(E2), len(fv2), len(fs2) - 1
     if min(e2 - e, k2 - k, m2 - m) < 0:
         raise RuntimeError("the refinement plan shrinks the mesh (a bug): it only ever adds elements")
     V2 = refine.apply_positions(plan, V)
 
-    kc = kept_corners(plan, fs)
-    face_src = np.concatenate([kept_faces(plan), plan.face_source]).astype(np.int64)
+    face_src = np.concatenate([kf, plan.face_source]).astype(np.int64)
     corner_argmax = vert_argmax = None
     layers = []  # (name, data (count2, comps)) to write after the resize
     drop = []
@@ -425,142 +430,3 @@ def apply_plan(plan, obj, mesh=None):
         mesh.normals_split_custom_set(custom_normals.astype(np.float32))
     return V2, fv2, fs2
 
-
-# ----------------------------------------------------------------------------- bmesh (old)
-
-import bmesh  # noqa: E402
-
-_BMESH_LAYOUT = {
-    "FLOAT": ("value", 1, np.float32),
-    "INT": ("value", 1, np.int32),
-    "BOOLEAN": ("value", 1, bool),
-    "FLOAT_VECTOR": ("vector", 3, np.float32),
-    "FLOAT2": ("vector", 2, np.float32),
-    "FLOAT_COLOR": ("color", 4, np.float32),
-    "BYTE_COLOR": ("color", 4, np.float32),
-    "INT32_2D": ("value", 2, np.int32),
-    "QUATERNION": ("value", 4, np.float32),
-}
-
-def _bmesh_layers(mesh, domain):
-    """User attributes of ``domain`` as ``{name: (data_type, array (count, components))}``."""
-    out = {}
-    for attr in mesh.attributes:
-        if attr.domain != domain or attr.name.startswith(".") or attr.name == "position":
-            continue
-        layout = _BMESH_LAYOUT.get(attr.data_type)
-        if layout is None:
-            continue
-        key, comps, dtype = layout
-        buf = np.empty(len(attr.data) * comps, dtype=dtype)
-        attr.data.foreach_get(key, buf)
-        out[attr.name] = (attr.data_type, buf.reshape(-1, comps))
-    return out
-
-
-def _bmesh_write_layers(mesh, domain, layers):
-    for name, (data_type, data) in layers.items():
-        attr = mesh.attributes.get(name)
-        if attr is None or attr.domain != domain or attr.data_type != data_type:
-            attr = mesh.attributes.new(name, data_type, domain)
-        key, _, dtype = _BMESH_LAYOUT[data_type]
-        attr.data.foreach_set(key, np.ascontiguousarray(data, dtype=dtype).reshape(-1))
-
-
-def _refine_bmesh(bm, plan, V, face_verts):
-    """Carry out ``plan`` on ``bm`` (built from the base mesh, positions ``V``)."""
-    n, p = len(V), plan.n_new_verts
-    bm.verts.ensure_lookup_table()
-    bm.faces.ensure_lookup_table()
-    face_verts = np.asarray(plan.face_verts, dtype=np.int64)
-    W = plan.vert_weights.tocsr()
-    deform = bm.verts.layers.deform.active
-    needed = np.unique(face_verts[face_verts < n])
-    if deform is not None:
-        needed = np.union1d(needed, W.indices)
-    vlist = [None] * (n + p)  # BMVert of every vertex a new face or weight refers to
-    for i in needed.tolist():
-        vlist[i] = bm.verts[i]
-    removed = [bm.faces[i] for i in np.asarray(plan.removed_faces, dtype=np.int64).tolist()]
-    sources = {i: bm.faces[i] for i in np.unique(plan.face_source).tolist()}
-
-    new_verts = [bm.verts.new(co) for co in (W @ V).tolist()]
-    vlist[n:] = new_verts
-    if deform is not None:
-        indptr, cols, vals = W.indptr.tolist(), W.indices.tolist(), W.data.tolist()
-        for i, v in enumerate(new_verts):
-            acc = {}
-            for j, w in zip(cols[indptr[i]:indptr[i + 1]], vals[indptr[i]:indptr[i + 1]]):
-                for group, gw in vlist[j][deform].items():
-                    acc[group] = acc.get(group, 0.0) + w * gw
-            for group, gw in acc.items():
-                if gw > 0.0:
-                    v[deform][group] = gw
-
-    corner_verts = [vlist[i] for i in face_verts.tolist()]
-    starts = np.asarray(plan.face_starts, dtype=np.int64).tolist()
-    faces = [corner_verts[a:b] for a, b in zip(starts[:-1], starts[1:])]
-    examples = [sources[i] for i in np.asarray(plan.face_source, dtype=np.int64).tolist()]
-    for _ in map(bm.faces.new, faces, examples):  # in plan order (map: no per-face Python frame)
-        pass
-
-    old_edges = {e for f in removed for e in f.edges}
-    bmesh.ops.delete(bm, geom=removed, context="FACES_ONLY")
-    for e in old_edges:
-        if e.is_valid and not e.link_faces:
-            bm.edges.remove(e)
-
-
-def apply_plan_bmesh(plan, src_mesh, dst_mesh=None):
-    """The earlier bmesh implementation (reference for the comparison test; to be removed)."""
-    """Write ``src_mesh`` refined by ``plan`` into ``dst_mesh`` (default: ``src_mesh`` itself).
-
-    ``dst_mesh`` must have no shape keys. Raises :class:`~headaging_addon.core.errors.TopologyMismatch`
-    (nothing changed) when the plan was made for another topology. Returns the refined mesh as
-    ``(V2 (n+p, 3) float64, face_verts2, face_starts2)``: what was written, for the caller's next step.
-    """
-    from ..core import refine
-
-    dst = src_mesh if dst_mesh is None else dst_mesh
-    fv, fs = meshio.get_faces(src_mesh)
-    n = len(src_mesh.vertices)
-    refine.check_topology(plan, n, fv, fs)
-    V = meshio.get_positions(src_mesh)
-    points = _bmesh_layers(src_mesh, "POINT")
-    corner_layers = _bmesh_layers(src_mesh, "CORNER")
-    fv2, fs2 = refine.apply_faces(plan, fv, fs)
-
-    if plan.n_new_verts == 0 and len(plan.removed_faces) == 0 and dst == src_mesh:
-        return V, fv2, fs2  # nothing to refine
-    bm = bmesh.new()
-    try:
-        bm.from_mesh(src_mesh)
-        _refine_bmesh(bm, plan, V, fv)
-        bm.to_mesh(dst)
-    finally:
-        bm.free()
-
-    got_fv, got_fs = meshio.get_faces(dst)
-    if len(dst.vertices) != n + plan.n_new_verts or not (
-        np.array_equal(got_fs, fs2) and np.array_equal(got_fv, fv2)
-    ):
-        raise RuntimeError("bmesh produced a face layout different from the refinement plan (a bug)")
-
-    if plan.n_new_verts or len(plan.face_source):
-        for name, (data_type, data) in points.items():
-            if data_type in _FLOAT_TYPES:
-                points[name] = (data_type, refine.apply_vertex_data(plan, data))
-            else:
-                points[name] = (data_type, np.concatenate([data, data[_row_argmax(plan.vert_weights)]]))
-        corner_src = None
-        for name, (data_type, data) in corner_layers.items():
-            if data_type in _FLOAT_TYPES:
-                corner_layers[name] = (data_type, refine.apply_corner_data(plan, data.astype(np.float64), fs))
-            else:
-                if corner_src is None:
-                    corner_src = np.concatenate([kept_corners(plan, fs), _row_argmax(plan.corner_weights)])
-                corner_layers[name] = (data_type, data[corner_src])
-        _bmesh_write_layers(dst, "POINT", points)
-        _bmesh_write_layers(dst, "CORNER", corner_layers)
-    dst.update()
-    return meshio.get_positions(dst), fv2, fs2

@@ -563,7 +563,7 @@ def _write_aging(obj, src, aging, groups, record_text, source, timings, base_nor
         if src is not obj.data:  # re-apply: start again from a copy of the original
             _replace_mesh(obj, src.copy())
         V2, fv2, fs2 = refine_apply.apply_plan(aging.plan, obj)
-        timings["bmesh_refine"] = time.perf_counter() - t
+        timings["refine_mesh"] = time.perf_counter() - t
         t = time.perf_counter()
         erosion = np.asarray(aging.erosion, dtype=np.float64)
         if erosion.shape != (len(V2),) or any(e.shape != (len(V2),) for _, e in groups):
@@ -576,7 +576,8 @@ def _write_aging(obj, src, aging, groups, record_text, source, timings, base_nor
         obj.shape_key_add(name=BASIS_KEY, from_mix=False)
         for name, displaced in shapes:
             key = obj.shape_key_add(name=name, from_mix=False)
-            key.data.foreach_set("co", np.ascontiguousarray(displaced, dtype=np.float32).reshape(-1))
+            points = getattr(key, "points", key.data)  # ShapeKey.points: a bulk array, 50-100x faster
+            points.foreach_set("co", np.ascontiguousarray(displaced, dtype=np.float32).reshape(-1))
             key.value = 1.0
         obj.active_shape_key_index = 1
         attr = mesh.attributes.get(EROSION_ATTR) or mesh.attributes.new(EROSION_ATTR, "FLOAT", "POINT")
@@ -696,6 +697,8 @@ def load_aging(record):
 def replay_aging(record, targets, *, source="", progress=None):
     """Replay an aging ``record`` (dict, as :func:`aging_record` gives) on ``targets`` of its base topology.
 
+    record may also be a core ``WrinkleAging`` or the record text stored on an aged object
+    (``obj.headaging_wrinkles.record``: copied to the targets as it is, no re-encoding).
     Every target is checked first (editable, no foreign shape keys, same topology as the
     plan's base); if any fails, nothing changes and the error names each problem. Each target
     is refined by the same plan and displaced by the same erosion along its **own** normals.
@@ -703,7 +706,10 @@ def replay_aging(record, targets, *, source="", progress=None):
     """
     from ..core import refine
 
-    if not isinstance(record, dict):  # a core WrinkleAging
+    text = None
+    if isinstance(record, str):
+        text, record = record, decode_record(record, arrays=True)
+    elif not isinstance(record, dict):  # a core WrinkleAging
         record = record.to_dict()
     aging = load_aging(record)
     groups = record_groups(record, aging)
@@ -725,7 +731,7 @@ def replay_aging(record, targets, *, source="", progress=None):
     if problems:
         cls = TopologyMismatch if mismatch else HeadagingError
         raise cls("; ".join(problems) + " (nothing was changed)")
-    text = encode_record(record)
+    text = text or encode_record(record)
     reports = []
     for i, (target, src) in enumerate(zip(targets, sources)):
         if progress:
@@ -747,4 +753,4 @@ def transfer_aging(base_obj, targets, progress=None):
     if not is_aged(base_obj):
         raise HeadagingError(f"{base_obj.name} is not aged: Apply Aging on it first")
     targets = [t for t in targets if t is not base_obj]
-    return replay_aging(aging_record(base_obj), targets, source=base_obj.name, progress=progress)
+    return replay_aging(base_obj.headaging_wrinkles.record, targets, source=base_obj.name, progress=progress)

@@ -82,51 +82,103 @@ def dressed(fresh_blend, hm08_dir):
     return obj, plan
 
 
-def test_same_result_as_the_bmesh_path(fresh_blend, dressed):
-    bpy = fresh_blend
+def test_refined_mesh_carries_every_domain(fresh_blend, dressed):
+    """What the plan says, domain by domain (checked against the bmesh implementation it replaced,
+    commit 6c1de1c: identical vertices, faces, edges in order, corner/face/point data and weights)."""
     obj, plan = dressed
-    old = bpy.data.objects.new("Old", obj.data.copy())  # the mesh carries the group names and weights
-    bpy.context.scene.collection.objects.link(old)
-    E0 = _edges(obj.data)
-    seam0 = _read(obj.data, "uv_seam")[:, 0]
-    V0 = meshio.get_positions(obj.data)
-    fv0, _ = meshio.get_faces(obj.data)
-    ra.apply_plan_bmesh(plan, old.data)
+    me = obj.data
+    V0 = meshio.get_positions(me)
+    fv0, fs0 = meshio.get_faces(me)
+    E0 = _edges(me)
+    seam0 = _read(me, "uv_seam")[:, 0]
+    uv0, col0, ramp0 = _read(me, "UVMap"), _read(me, "Col"), _read(me, "ramp")[:, 0]
+    region0 = np.arange(len(fs0) - 1)
+    w0 = _weights(obj)
+    n = len(V0)
+
     ra.apply_plan(plan, obj)
-    a, b = obj.data, old.data
-    assert (len(a.vertices), len(a.edges), len(a.loops), len(a.polygons)) == (
-        len(b.vertices), len(b.edges), len(b.loops), len(b.polygons))
-    for name in ("position", ".corner_vert", ".corner_edge", ".edge_verts", "UVMap", "Col", "ramp",
-                 "material_index", "sharp_face", "region"):
-        np.testing.assert_array_equal(_read(a, name), _read(b, name), err_msg=name)
-    np.testing.assert_array_equal(_weights(obj), _weights(old))
-    assert [m.name for m in a.materials] == [m.name for m in b.materials]
-    assert not a.validate(verbose=False)
+    assert not me.validate(verbose=False)  # nothing for Blender to fix
+    V2 = meshio.get_positions(me)
+    fv2, fs2 = meshio.get_faces(me)
+    want_fv, want_fs = refine.apply_faces(plan, fv0, fs0)
+    np.testing.assert_array_equal(fv2, want_fv)
+    np.testing.assert_array_equal(fs2, want_fs)
+    np.testing.assert_array_equal(V2[:n], V0)
+    np.testing.assert_allclose(V2[n:], plan.vert_weights @ V0, atol=1e-6)
 
-    # seams: kept edges keep theirs; halves of a split seam edge are seams too (bmesh left them unmarked)
-    seam_a, seam_b = _read(a, "uv_seam")[:, 0], _read(b, "uv_seam")[:, 0]
-    E2 = _edges(a)
+    # corners: interpolated inside their source face (colours in linear values, stored as bytes)
+    kept = len(ra.kept_corners(plan, fs0))
+    np.testing.assert_allclose(_read(me, "UVMap"), refine.apply_corner_data(plan, uv0, fs0), atol=1e-6)
+    col2 = _read(me, "Col")
+    np.testing.assert_array_equal(col2[:kept], col0[ra.kept_corners(plan, fs0)])
+    np.testing.assert_allclose(col2[kept:], plan.corner_weights @ col0, atol=0.01)
+    # faces: from their source face; points and vertex groups: interpolated
+    np.testing.assert_array_equal(_read(me, "region")[:, 0], refine.apply_face_data(plan, region0))
+    np.testing.assert_array_equal(_read(me, "material_index")[:, 0], refine.apply_face_data(plan, region0 % 3))
+    np.testing.assert_array_equal(_read(me, "sharp_face")[:, 0], refine.apply_face_data(plan, region0 % 2 == 1))
+    np.testing.assert_allclose(_read(me, "ramp")[:, 0], refine.apply_vertex_data(plan, ramp0), atol=1e-6)
+    w2 = _weights(obj)
+    np.testing.assert_array_equal(w2[:n], w0)
+    np.testing.assert_allclose(w2[n:], plan.vert_weights @ w0, atol=1e-6)
+
+    # edges: exactly those of the faces, each corner's edge joins it to the next corner,
+    # the base edges still used first and in their order
+    E2 = _edges(me)
+    face_edges, _, _ = cmesh.unique_edges(fv2, fs2)
+    assert set(_keys(E2).tolist()) == set(_keys(np.asarray(face_edges)).tolist()) and len(E2) == len(face_edges)
+    ce2 = _read(me, ".corner_edge")[:, 0]
+    nxt = np.arange(1, len(fv2) + 1)
+    nxt[fs2[1:] - 1] = fs2[:-1]
+    np.testing.assert_array_equal(_keys(E2[ce2]), _keys(np.stack([fv2, fv2[nxt]], axis=1)))
     in_base = np.isin(_keys(E2), _keys(E0))
-    kept = int(in_base.sum())
-    assert in_base[:kept].all()  # kept base edges first, in their order
-    np.testing.assert_array_equal(E2[:kept], E0[np.isin(_keys(E0), _keys(E2))])
-    differ = np.flatnonzero(seam_a != seam_b)
-    assert len(differ) and differ.min() >= kept and seam_a[differ].all()
-    # each new seam lies along a base seam edge: checked on the flat positions (the plan may place
-    # new vertices on curves through the old faces; its corner weights give their flat place)
-    flat = np.zeros((len(a.vertices), 3))
-    flat[: len(V0)] = V0
+    n_kept = int(in_base.sum())
+    assert in_base[:n_kept].all()
+    np.testing.assert_array_equal(E2[:n_kept], E0[np.isin(_keys(E0), _keys(E2))])
+
+    # seams: kept edges keep theirs; the pieces of a split seam edge are seams, no other new edge is
+    seam2 = _read(me, "uv_seam")[:, 0]
+    np.testing.assert_array_equal(seam2[:n_kept], seam0[np.isin(_keys(E0), _keys(E2))])
+    flat = np.zeros((len(V2), 3))  # where the plan puts new vertices before any smoothing
+    flat[:n] = V0
     flat[plan.face_verts] = plan.corner_weights @ V0[fv0]
-    u, w = flat[E0[seam0, 0]], flat[E0[seam0, 1]]
-    for i in differ:
-        p, q = flat[E2[i]]
-        t_p, t_q = (_along(x, u, w) for x in (p, q))
-        assert np.any((t_p >= -1e-9) & (t_q >= -1e-9)), f"new seam edge {i} is not on a base seam"
+    new_edges = E2[n_kept:]
+    split = ~np.isin(_keys(E0), _keys(E2)) & seam0
+    assert split.sum() > 10
+    pieces = np.zeros(len(new_edges), dtype=bool)
+    for u, w in E0[split]:
+        on = _on_segment(flat[new_edges[:, 0]], flat[u], flat[w]) & _on_segment(flat[new_edges[:, 1]], flat[u], flat[w])
+        length = np.linalg.norm(flat[new_edges[on, 1]] - flat[new_edges[on, 0]], axis=1).sum()
+        assert length == pytest.approx(np.linalg.norm(flat[w] - flat[u]), rel=1e-9)  # covered end to end
+        pieces |= on
+    np.testing.assert_array_equal(seam2[n_kept:], pieces)
 
 
-def _along(x, u, w):
-    """Where ``x`` is on each segment u-w: its parameter in [0, 1], or -1 when off the segment."""
+def _on_segment(x, u, w, tol=1e-9):
+    """(t,) True where the points ``x`` (t, 3) lie on the segment u-w."""
     d = w - u
-    t = np.einsum("ij,ij->i", x - u, d) / np.einsum("ij,ij->i", d, d)
-    off = np.linalg.norm(x - (u + t[:, None] * d), axis=1) > 1e-9 * np.linalg.norm(d, axis=1) + 1e-12
-    return np.where(off | (t < -1e-9) | (t > 1 + 1e-9), -1.0, t)
+    t = (x - u) @ d / (d @ d)
+    gap = np.linalg.norm(x - (u + t[:, None] * d), axis=1)
+    return (gap <= tol * np.linalg.norm(d)) & (t >= -tol) & (t <= 1 + tol)
+
+
+def test_custom_normals_follow(fresh_blend, dressed):
+    obj, plan = dressed
+    me = obj.data
+    V = meshio.get_positions(me)
+    fv, fs = meshio.get_faces(me)
+    N = cmesh.vertex_normals(V, fv, fs) + np.array([0.3, 0.0, 0.0])  # tilted: unlike the automatic ones
+    me.normals_split_custom_set_from_vertices((N / np.linalg.norm(N, axis=1, keepdims=True)).astype(np.float32))
+    before = _corner_normals(me)
+    ra.apply_plan(plan, obj)
+    assert me.has_custom_normals
+    after = _corner_normals(me)
+    kept = ra.kept_corners(plan, fs)
+    np.testing.assert_allclose(after[: len(kept)], before[kept], atol=1e-2)  # int16 fan-space encoding
+    want = plan.corner_weights @ before
+    np.testing.assert_allclose(after[len(kept):], want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-2)
+
+
+def _corner_normals(me):
+    buf = np.empty(len(me.loops) * 3, dtype=np.float32)
+    me.corner_normals.foreach_get("vector", buf)
+    return buf.reshape(-1, 3).astype(np.float64)

@@ -270,6 +270,63 @@ def test_clear_restores_exactly_and_reapply_starts_from_original(fresh_blend, hm
     assert len(obj.headaging_wrinkles.items) == 1  # the list stays for the next apply
 
 
+def test_reapply_keeps_what_was_set_on_the_aged_mesh(fresh_blend, hm08_dir):
+    """Re-applying starts from a copy of the original but keeps the mesh's name, materials and properties."""
+    bpy = fresh_blend
+    obj = base_head(bpy, hm08_dir)
+    name, meshes = obj.data.name, len(bpy.data.meshes)
+    add_forehead(obj)
+    ws.apply_aging(obj)
+    aged_vertices = len(obj.data.vertices)
+    skin = bpy.data.materials.new("Aged skin")
+    obj.data.materials.append(skin)
+    obj.data["note"] = "set after aging"
+    obj.headaging_wrinkles.items[0].depth = 2 * DEPTH
+    ws.apply_aging(obj)
+    assert obj.data.name == name and len(bpy.data.meshes) == meshes + 1  # the aged mesh and the original
+    assert obj.data.materials[-1] == skin and obj.data["note"] == "set after aging"
+    assert len(obj.data.vertices) == aged_vertices
+    original = obj.headaging_wrinkles.original_mesh
+    assert skin.name not in [m.name for m in original.materials] and "note" not in original
+
+
+def _old_style_text(record):
+    """The record text as earlier versions wrote it: float64 base64 for every long list, JSON-encoded."""
+    import base64
+
+    def pack(x):
+        if isinstance(x, dict):
+            return {k: pack(v) for k, v in x.items()}
+        if isinstance(x, list) and len(x) >= 64 and all(isinstance(v, (int, float)) for v in x):
+            arr = np.asarray(x)
+            dtype = "<f8" if arr.dtype.kind == "f" else "<i4"
+            return {"__ndarray__": dtype, "b64": base64.b64encode(arr.astype(dtype).tobytes()).decode()}
+        return [pack(v) for v in x] if isinstance(x, list) else x
+    return json.dumps(pack(record))
+
+
+def test_records_of_every_format_load(fresh_blend, hm08_dir):
+    bpy = fresh_blend
+    obj = base_head(bpy, hm08_dir)
+    add_forehead(obj)
+    ws.apply_aging(obj)
+    text = obj.headaging_wrinkles.record
+    record = ws.aging_record(obj)
+    assert '"<f4"' in text  # the dyadic refinement weights are stored as float32 (exact)
+    assert ws.decode_record(_old_style_text(record)) == record
+    assert ws.decode_record(json.dumps(record)) == record  # plain JSON (the first format)
+    arrays = ws.decode_record(text, arrays=True)
+    assert isinstance(arrays["plan"]["face_verts"], np.ndarray)
+    np.testing.assert_array_equal(arrays["plan"]["face_verts"], record["plan"]["face_verts"])
+    for source in (text, _old_style_text(record), json.dumps(record), record):
+        plan = ws.load_aging(source).plan
+        np.testing.assert_array_equal(plan.face_verts, plan_of(obj).face_verts)
+        assert (plan.corner_weights != plan_of(obj).corner_weights).nnz == 0
+    # a wrinkle name that looks like the encoder's placeholder does not confuse it
+    record["wrinkles"][0]["name"] = ws._BLOB + "0" + ws._BLOB
+    assert ws.decode_record(ws.encode_record(record)) == record
+
+
 def test_groups_get_their_own_shape_keys_and_transfer(fresh_blend, hm08_dir):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
