@@ -12,10 +12,20 @@
    ``groove * width`` plus the local edge length ``h``, so that the corners of every face the
    line crosses count) the target is ``groove * width / (1.5 * resolution)``: 1.5 edges across
    the groove's flank at the default resolution 1 (0.2 width for the default groove 0.3);
-   on the broad shoulders beyond it is ``width / (3 * resolution)``. The sine profile is
+   on the broad shoulders beyond it is ``width / (2 * resolution)``. The sine profile is
    steep everywhere: ``width / (6 * resolution)`` over the whole band (at width/3 its ridges
-   rendered with a saw-toothed rim). Where bands overlap
-   the smallest target wins. The per-vertex targets cannot localise refinement below the base
+   rendered with a saw-toothed rim). Band vertices around which the erosion is zero within
+   an edge length (straight distance to the line at least ``width`` plus the longest band edge,
+   or that far beyond the plane across an end, where the taper is 0) get no target: edges
+   from them toward the profile are cut down by their other end's target, and nothing is added
+   where nothing moves. Where bands overlap
+   the smallest target wins. Why these lengths: linear interpolation of ``f`` over an edge of
+   ``s`` (in units of the width) errs by up to ``s^2 max|f''| / 8``; in the groove ``|f''|`` reaches
+   ``6 / groove^2`` (times 1/peak), on the shoulders at most 8, so ``groove / 1.5`` there and ``1/2``
+   here keep the shoulders' bound at 3/4 of the groove's (``1/3`` kept it at 1/3, spending a fifth
+   of the vertices on a part that was three times more accurate than the groove; measured on
+   tests/core/test_wrinkle_aging.py's grid: the largest depth error stays the groove's).
+   The per-vertex targets cannot localise refinement below the base
    mesh's own spacing: on a mesh much coarser than the width, every face the line crosses is
    refined whole. (A forehead line of the hm08 head, 7.6 cm long and 3.5 mm wide on 5 mm
    quads, adds about 13 000 vertices at resolution 1; the count grows with ``resolution^2``.
@@ -62,7 +72,7 @@ RECORD_FORMAT = "headaging.wrinkle_aging"
 RECORD_VERSION = 1
 MAX_TILT_DEG = 80.0
 FLANK_SAMPLES = 1.5  # edges across the steep flank of the groove (groove * width), at resolution 1
-SHOULDER_SAMPLES = 3.0  # edges across the whole width on the shoulders, at resolution 1
+SHOULDER_SAMPLES = 2.0  # edges across the whole width on the shoulders, at resolution 1
 SINE_SAMPLES = 6.0  # edges across the width for the sine profile (steep on both flanks), at resolution 1
 
 
@@ -269,8 +279,9 @@ def _check_band_faces(surface, verts, name):
     V = surface.V
     area = np.linalg.norm(np.stack([np.bincount(owner, c, minlength=len(faces))
                                     for c in np.cross(V[a], V[b]).T], 1), axis=1)
+    edge = np.linalg.norm(V[b] - V[a], axis=1)
     longest = np.zeros(len(faces))
-    np.maximum.at(longest, owner, np.linalg.norm(V[b] - V[a], axis=1))
+    np.maximum.at(longest, owner, edge)
     flat = area <= 1e-9 * longest**2  # collinear corners or collapsed edges (area is twice the face's)
     if flat.any():
         raise MeshError(f"wrinkle '{name}': face {int(faces[flat][0])} in the band is degenerate (zero area)")
@@ -285,6 +296,7 @@ def _check_band_faces(surface, verts, name):
         k = int(directed[0][directed[1] > 1][0])
         raise MeshError(f"wrinkle '{name}': the faces at edge {k // n}-{k % n} in the band are oriented "
                         "inconsistently (flip their normals to match)")
+    return float(edge.max(initial=0.0))
 
 
 def refine_topology(surface):
@@ -381,11 +393,10 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         t1 = time.perf_counter()
         h = _longest_edge(surface, path.faces)
         verts, dist, visited = _e.band(surface, line, path.faces, 1.1 * s.width + h)
-        _check_band_faces(surface, verts, s.name)
+        h_band = _check_band_faces(surface, verts, s.name)
         t2 = time.perf_counter()
         lines.append((s, path, line, verts))
-        steep = dist <= s.groove_fraction * s.width + h
-        targets.append((verts, np.where(steep, s.target_edge, s.shoulder_edge)))
+        targets.append(_band_targets(s, line, surface.V[verts], verts, dist, h, h_band))
         rows.append({"name": s.name, "enabled": True, "path_length": path.length,
                      "control_points": int(len(path.controls)), "band_vertices": int(len(verts)),
                      "band_visited": int(visited + path.visited), "seconds": {"path": t1 - t0, "band": t2 - t1}})
@@ -451,6 +462,27 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
     return WrinkleAging(plan=plan, erosion=erosion, wrinkles=out_rows, specs=[s.to_dict() for s in specs],
                         seconds=seconds, _moved=moved[erosion[moved] != 0],
                         parts={row["name"]: part for row, part in zip(rows, parts)})
+
+
+def _band_targets(spec, line, X, verts, dist, h, h_band):
+    """Target edge lengths ``(verts (t,), target (t,))`` of the band vertices that need one.
+
+    ``X`` (b, 3) positions and ``dist`` (b,) graph distances of the band ``verts`` to the line, ``h`` the longest edge of the
+    faces the line crosses, ``h_band`` the longest edge of the faces around the band. Steep zone
+    (``dist <= groove_fraction * width + h``): :attr:`WrinkleSpec.target_edge`; elsewhere
+    :attr:`WrinkleSpec.shoulder_edge`. A band vertex whose every point within ``h_band`` has zero
+    erosion gets none: straight distance to the line at least ``width + h_band``, or at least
+    ``h_band`` beyond the plane across either end (the taper is 0 there). Edges from it toward the
+    profile are still cut down by the target of their other end.
+    """
+    d = line.closest(X)[0]
+    start, end = line.P[0], line.P[-1]
+    t0 = line.seg[0] / max(line.seglen[0], 1e-300)
+    t1 = line.seg[-1] / max(line.seglen[-1], 1e-300)
+    beyond = np.maximum((start - X) @ t0, (X - end) @ t1)  # distance past the plane across an end
+    needs = (d < spec.width + h_band) & (beyond < h_band)
+    steep = dist[needs] <= spec.groove_fraction * spec.width + h
+    return verts[needs], np.where(steep, spec.target_edge, spec.shoulder_edge)
 
 
 def _longest_edge(surface, faces):
