@@ -10,21 +10,22 @@ of Blender data it can:
 - faces: kept base faces stay in their order, then the added faces in plan order; every FACE
   attribute (``material_index``, ``sharp_face``, selection, user attributes) comes from the
   face in ``plan.face_source``;
-- edges: kept base edges stay in their order, then the new edges in the order their first
-  corner appears in the added faces (the order bmesh gave, so edge indices match the earlier
-  bmesh implementation); base edges used only by replaced faces go. A new edge that lies on a
-  base edge (half of a split edge, found from the corner weights) takes that edge's EDGE
-  attributes (``uv_seam``, ``sharp_edge``, creases, bevel weights, user attributes); edges
-  inside a base face take the default (0 / False);
+- edges: kept base edges stay in their order, then the new edges in the order bmesh created
+  them (face by face, each face's closing edge first), so edge indices match the earlier bmesh
+  implementation; base edges used only by replaced faces go. A new edge that lies on a base edge
+  (a piece of a split edge, found from the corner weights) takes that edge's EDGE attributes
+  (``uv_seam``, ``sharp_edge``, creases, bevel weights, selection, user attributes); an edge
+  inside a base face takes 0 / False, except selection and hiding, which follow that face;
 - corners: every CORNER attribute (all UV maps, colour attributes, UV pins) is interpolated with
   ``plan.corner_weights``; POINT attributes of the new vertices with ``plan.vert_weights``;
   vertex-group weights likewise (only for the groups a new vertex's sources are in).
   Non-float types take the value of the source with the largest weight;
 - custom normals (``custom_normal``): the corner normals are read before and set again after,
   interpolated and renormalised on the new corners.
-STRING attributes outside the POINT domain are removed (they cannot be written in bulk).
-Blender data kept outside attributes (multires displacements, Freestyle marks in Blender 4.5)
-is not rewritten: it stays attached to the old indices, so aging a multires mesh is not supported.
+Attributes whose value is the same everywhere (often the selection flags) are written as that
+constant. STRING attributes outside the POINT domain are removed (they cannot be written in
+bulk). Blender data kept outside attributes (multires displacements, Freestyle marks in Blender
+4.5) is not rewritten: it would stay at the old indices, so the services refuse multires meshes.
 """
 
 from __future__ import annotations
@@ -370,13 +371,13 @@ def apply_plan(plan, obj, mesh=None):
         count2 = {"POINT": n + p, "EDGE": e2, "FACE": m2, "CORNER": k2}.get(domain)
         if count2 is None:
             continue
-        if len(data) and not np.any(data != data[0]):  # constant (often: selection flags)
+        floating = data_type in _FLOAT_TYPES
+        if not floating and len(data) and not np.any(data != data[0]):  # constant: often selection flags
             layers.append((name, np.broadcast_to(data[0], (count2, data.shape[1]))))
             continue
-        floating = data_type in _FLOAT_TYPES
         if domain == "POINT":
             if floating:
-                new = plan.vert_weights @ data
+                new = plan.vert_weights @ data.astype(np.float64)  # (scipy is slower on float32)
             else:
                 vert_argmax = _row_argmax(plan.vert_weights) if vert_argmax is None else vert_argmax
                 new = data[vert_argmax]
@@ -390,7 +391,7 @@ def apply_plan(plan, obj, mesh=None):
         elif domain == "FACE":
             data = data[face_src]
         elif floating:  # CORNER, as core.refine.apply_corner_data
-            data = np.concatenate([data[kc], (plan.corner_weights @ data).astype(data.dtype)])
+            data = np.concatenate([data[kc], (plan.corner_weights @ data.astype(np.float64)).astype(data.dtype)])
         else:
             if corner_argmax is None:
                 corner_argmax = np.concatenate([kc, _row_argmax(plan.corner_weights)])

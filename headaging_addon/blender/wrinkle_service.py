@@ -14,7 +14,9 @@ changes anything; the work itself is in ``core`` (paths, bands, refinement plan,
 
 What *Apply Aging* leaves on an object (see ``wrinkle_props`` for the stored data):
 
-- the mesh refined by the core's plan (base vertices keep their indices, new ones appended);
+- the mesh refined by the core's plan (base vertices keep their indices, new ones appended),
+  written from arrays with its UV maps, colours, other attributes, vertex groups, materials,
+  seams and sharp edges carried to the new elements (:mod:`.refine_apply` lists what is kept);
 - shape keys ``Basis`` (the refined, undisplaced mesh) and one key per wrinkle group,
   ``Wrinkles`` for the wrinkles without a group and ``Wrinkles: <group>`` for the others
   (:func:`group_key_name`), value 1 = full depth: every vertex moved by its group's erosion
@@ -30,7 +32,9 @@ What *Apply Aging* leaves on an object (see ``wrinkle_props`` for the stored dat
   re-applying starts from the original and *Clear Aging* gives it back vertex for vertex.
 
 Edits made to the aged mesh itself (sculpting, shape keys added later) are discarded by a
-re-apply or a Clear: both start from the stored original.
+re-apply or a Clear: both start from the stored original. A re-apply gives the object a fresh
+copy of the original mesh datablock (the aged one is deleted); the copy takes the aged mesh's
+name, material slots and custom properties. Objects with a Multires modifier are refused.
 """
 
 from __future__ import annotations
@@ -252,11 +256,11 @@ _BLOB = "@headaging-b64@"  # placeholder for a base64 text while the JSON around
 
 def _packed_array(arr):
     """``{"__ndarray__": dtype, "b64": text}`` of a 1-D numeric array, in the smallest exact dtype
-    of float32/float64 or int32/int64 (refinement weights are dyadic: float32 holds them exactly)."""
+    of float16/32/64 or int32/int64 (refinement weights are dyadic: float16 or float32 holds them
+    exactly, and every reader's ``np.frombuffer`` takes any of these)."""
     arr = np.asarray(arr).reshape(-1)
-    if arr.dtype.kind == "f":
-        f4 = arr.astype("<f4")
-        dtype = "<f4" if np.array_equal(f4, arr) else "<f8"  # NaN compares unequal: kept as float64
+    if arr.dtype.kind == "f":  # NaN compares unequal: kept as float64
+        dtype = next((t for t in ("<f2", "<f4") if np.array_equal(arr.astype(t), arr)), "<f8")
     else:
         small = not len(arr) or (arr.min() >= -2**31 and arr.max() < 2**31)
         dtype = "<i4" if small else "<i8"
@@ -327,7 +331,7 @@ def _unpack(x, arrays=False):
     if isinstance(x, dict):
         if "__ndarray__" in x:
             arr = np.frombuffer(base64.b64decode(x["b64"]), dtype=x["__ndarray__"])
-            return arr.astype(arr.dtype.newbyteorder("=")) if arrays else arr.tolist()
+            return arr.astype(np.float64 if arr.dtype.kind == "f" else np.int64) if arrays else arr.tolist()
         return {k: _unpack(v, arrays) for k, v in x.items()}
     if isinstance(x, list):
         return [_unpack(v, arrays) for v in x]
@@ -354,8 +358,8 @@ def encode_record(record):
 def decode_record(text, *, arrays=False):
     """Inverse of :func:`encode_record` (plain record JSON passes through unchanged).
 
-    arrays: give packed lists as numpy arrays instead of Python lists (much faster for the core's
-    ``from_dict``; not equal to the dict with ``==``).
+    arrays: give packed lists as float64/int64 numpy arrays instead of Python lists (much faster
+    for the core's ``from_dict``; not equal to the dict with ``==``).
     """
     return _unpack(json.loads(text), arrays)
 
@@ -386,6 +390,15 @@ def check_editable(obj):
     if users > 1:
         raise HeadagingError(
             f"{obj.name}: its mesh {mesh.name!r} is shared by {users} users; make it single-user first")
+
+
+def _check_modifiers(obj):
+    """Refuse modifiers whose data would not follow the refinement (multires: per-corner displacements)."""
+    for mod in obj.modifiers:
+        if mod.type == "MULTIRES":
+            raise HeadagingError(
+                f"{obj.name} has a Multires modifier ({mod.name!r}): its sculpted detail is stored per face "
+                f"corner and would not follow the new faces; apply or remove it first")
 
 
 def is_aged(obj):
@@ -625,6 +638,7 @@ def apply_aging(obj, progress=None):
 
     started = time.perf_counter()
     check_editable(obj)
+    _check_modifiers(obj)
     _check_shape_keys(obj)
     src = _source_mesh(obj)
     V = meshio.get_positions(src)
@@ -720,6 +734,7 @@ def replay_aging(record, targets, *, source="", progress=None):
     for target in targets:
         try:
             check_editable(target)
+            _check_modifiers(target)
             _check_shape_keys(target)
             src = _source_mesh(target)
             fv, fs = meshio.get_faces(src)

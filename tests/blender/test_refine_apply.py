@@ -182,3 +182,29 @@ def _corner_normals(me):
     buf = np.empty(len(me.loops) * 3, dtype=np.float32)
     me.corner_normals.foreach_get("vector", buf)
     return buf.reshape(-1, 3).astype(np.float64)
+
+
+def test_edge_numbering_by_first_use():
+    """Twin pairing (the fast path) and key sorting (the fallback) number edges alike."""
+    rng = np.random.default_rng(3)
+    n = 40
+    grid = np.arange(n * n).reshape(n, n)
+    quads = np.stack([grid[:-1, :-1], grid[:-1, 1:], grid[1:, 1:], grid[1:, :-1]], axis=-1).reshape(-1, 4)
+    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])[rng.permutation(2 * len(quads))]
+    fs = np.arange(0, 3 * len(tris) + 1, 3)
+    a = tris.reshape(-1)
+    b = a[ra._next_corner(fs)]
+    keys = np.minimum(a, b) * (n * n) + np.maximum(a, b)
+    first, number = ra._number_edges(a, b, n * n)
+    first_sorted, number_sorted = ra._first_use(keys)
+    np.testing.assert_array_equal(first, first_sorted)
+    np.testing.assert_array_equal(number, number_sorted)
+    assert len(first) == len(np.unique(keys)) and np.all(np.diff(first) > 0)
+    np.testing.assert_array_equal(keys[first][number], keys)  # every half-edge gets its own edge
+    flipped = tris.copy()
+    flipped[0] = flipped[0, ::-1]  # one face wound the other way: a half-edge repeats
+    a2 = flipped.reshape(-1)
+    b2 = a2[ra._next_corner(fs)]
+    first2, number2 = ra._number_edges(a2, b2, n * n)
+    np.testing.assert_array_equal(np.minimum(a2, b2)[first2][number2], np.minimum(a2, b2))
+    np.testing.assert_array_equal(np.maximum(a2, b2)[first2][number2], np.maximum(a2, b2))

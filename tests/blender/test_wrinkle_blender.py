@@ -312,7 +312,7 @@ def test_records_of_every_format_load(fresh_blend, hm08_dir):
     ws.apply_aging(obj)
     text = obj.headaging_wrinkles.record
     record = ws.aging_record(obj)
-    assert '"<f4"' in text  # the dyadic refinement weights are stored as float32 (exact)
+    assert '"<f2"' in text or '"<f4"' in text  # dyadic refinement weights: float16/32 hold them exactly
     assert ws.decode_record(_old_style_text(record)) == record
     assert ws.decode_record(json.dumps(record)) == record  # plain JSON (the first format)
     arrays = ws.decode_record(text, arrays=True)
@@ -574,6 +574,17 @@ def test_existing_shape_keys_are_refused(fresh_blend, hm08_dir):
     with pytest.raises(RuntimeError, match="Smile"):
         bpy.ops.headaging.apply_aging()
     assert snapshot(obj) == before
+
+
+def test_multires_mesh_is_refused(fresh_blend, hm08_dir):
+    bpy = fresh_blend
+    obj = base_head(bpy, hm08_dir)
+    add_forehead(obj)
+    obj.modifiers.new("Detail", "MULTIRES")
+    before = snapshot(obj)
+    with pytest.raises(RuntimeError, match="Multires modifier .'Detail'."):
+        bpy.ops.headaging.apply_aging()
+    assert snapshot(obj) == before and not ws.is_aged(obj)
 
 
 def test_linked_mesh_is_refused(fresh_blend, hm08_dir, tmp_path):
