@@ -415,11 +415,11 @@ def _corner_weights(bis, tri, source, fv, fs):
     """
     face = np.repeat(source, 3)
     local = bis.local_weights(tri.reshape(-1), face)
-    used = local > 0
+    used = np.flatnonzero(local.reshape(-1) > 0)  # row-major: rows in order, slots ascending
     indptr = np.zeros(len(local) + 1, np.int64)
-    np.cumsum(used.sum(axis=1), out=indptr[1:])
-    corner = fs[face, None] + np.arange(rb.SUPPORT)
-    return sparse.csr_matrix((local[used], corner[used], indptr), shape=(len(local), len(fv)))
+    np.cumsum(np.bincount(used // rb.SUPPORT, minlength=len(local)), out=indptr[1:])
+    corner = np.repeat(fs[face], rb.SUPPORT) + np.tile(np.arange(rb.SUPPORT), len(face))
+    return sparse.csr_matrix((local.reshape(-1)[used], corner[used], indptr), shape=(len(local), len(fv)))
 
 
 def check_topology(plan, n_verts, face_verts, face_starts):

@@ -417,8 +417,10 @@ class Bisection:
         # the new vertex lies in one or two base faces (its homes): its weights over the corners of each
         home = T.src[E.tri[terminal]]
         home = np.where(E.tri[terminal] >= 0, home, home[:, :1])  # a boundary edge: one face, twice
-        local = np.stack([0.5 * (self.local_weights(lo, home[:, s]) + self.local_weights(hi, home[:, s]))
-                          for s in (0, 1)], axis=1)
+        k = len(terminal)
+        ends = self.local_weights(np.concatenate([lo, hi, lo, hi]),
+                                  np.concatenate([home[:, 0], home[:, 0], home[:, 1], home[:, 1]]))
+        local = np.stack([0.5 * (ends[:k] + ends[k:2 * k]), 0.5 * (ends[2 * k:3 * k] + ends[3 * k:])], axis=1)
         t_lo, t_hi = self.tgt_of(lo), self.tgt_of(hi)
         mid_pos = 0.5 * (self.pos(lo) + self.pos(hi))
         mid_of = n + self.P.append(pos=mid_pos, tgt=np.maximum(t_lo, t_hi),

@@ -36,18 +36,12 @@ def _outer_neighbours(nbh, fv, fs, edges):
     over the vertices: (g, 4) tables of each regular vertex's corner pairs.
     """
     verts = np.unique(edges)
-    nbh.cover(verts)
-    corners, nxt, _ = rb.face_corners(fs, nbh.known)
-    face = np.repeat(nbh.known, fs[nbh.known + 1] - fs[nbh.known])
-    prev_of = np.empty(len(corners), np.int64)
-    prev_of[np.searchsorted(corners, nxt)] = corners  # corners are ascending
-    v = fv[corners]
-    keep = np.flatnonzero(np.isin(v, verts))
-    keep = keep[np.argsort(v[keep], kind="stable")]
-    v, after, before = v[keep], fv[nxt[keep]], fv[prev_of[keep]]
-    quad = (fs[face[keep] + 1] - fs[face[keep]]) == 4
-    start = np.searchsorted(v, verts, side="left")
-    count = np.searchsorted(v, verts, side="right") - start
+    start, count, corners = _corners_of(nbh, fv, fs, verts)
+    face = np.searchsorted(fs, corners, side="right") - 1
+    first, size = fs[face], fs[face + 1] - fs[face]
+    at = corners - first
+    after, before = fv[first + (at + 1) % size], fv[first + (at - 1) % size]
+    quad = size == 4
     four = np.flatnonzero(count == 4)
     at = start[four, None] + np.arange(4)
     four, at = four[quad[at].all(axis=1)], at[quad[at].all(axis=1)]
@@ -76,6 +70,23 @@ def _outer_neighbours(nbh, fv, fs, edges):
         return np.where(hit, across[pos] if len(keys) else -1, -1)
 
     return lookup(edges[:, 0], edges[:, 1]), lookup(edges[:, 1], edges[:, 0])
+
+
+def _corners_of(nbh, fv, fs, verts):
+    """Every corner at the sorted vertices ``verts``, grouped by vertex: ``(start, count, corners)``.
+
+    Through the prepared vertex-to-corner table when the neighbourhood has one (no scan).
+    """
+    if nbh.vc_indptr is not None:
+        lo = nbh.vc_indptr[verts]
+        count = nbh.vc_indptr[verts + 1] - lo
+        return np.cumsum(count) - count, count, nbh.vc_corners[rb.ranges(lo, count)]
+    nbh.cover(verts)
+    corners = rb.face_corners(fs, nbh.known)[0]
+    corners = corners[np.isin(fv[corners], verts)]
+    corners = corners[np.argsort(fv[corners], kind="stable")]
+    start = np.searchsorted(fv[corners], verts, side="left")
+    return start, np.searchsorted(fv[corners], verts, side="right") - start, corners
 
 
 def _curve(a, b, a_out, b_out, s):
@@ -111,15 +122,18 @@ def smooth_weights(bis, n, fv, fs):
     if len(quad_rows):
         f = home[quad_rows, side[quad_rows]]
         w = local[quad_rows, side[quad_rows]]
-        c = fv[fs[f, None] + np.arange(4)]  # corners c0..c3
         u, v = w[:, 1] + w[:, 2], w[:, 2] + w[:, 3]
-        # the four edge curves of every quad, as directed edges c0->c1, c3->c2, c0->c3, c1->c2
-        ends = np.concatenate([c[:, [0, 1]], c[:, [3, 2]], c[:, [0, 3]], c[:, [1, 2]]])
-        directed = (ends[:, 0] << np.int64(32)) | ends[:, 1]
-        uniq, inv = np.unique(directed, return_inverse=True)
-        pairs = np.stack([uniq >> np.int64(32), uniq & np.int64(2**32 - 1)], axis=1)
-        a_out, b_out = _outer_neighbours(bis.nbh, fv, fs, pairs)
-        a_out, b_out = a_out[inv.reshape(-1)], b_out[inv.reshape(-1)]
+        # the four edge curves of every home quad (once per quad, then per vertex), as directed
+        # edges c0->c1, c3->c2, c0->c3, c1->c2 of its corners c0..c3
+        quads, which = np.unique(f, return_inverse=True)
+        cq = fv[fs[quads, None] + np.arange(4)]
+        ends_q = np.stack([cq[:, [0, 1]], cq[:, [3, 2]], cq[:, [0, 3]], cq[:, [1, 2]]])  # (4, Q, 2)
+        out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2))
+        which = which.reshape(-1)
+        c = cq[which]
+        ends = ends_q[:, which].reshape(-1, 2)
+        a_out = out_a.reshape(4, -1)[:, which].reshape(-1)
+        b_out = out_b.reshape(4, -1)[:, which].reshape(-1)
         params = np.concatenate([u, u, v, v])
         blend = np.concatenate([1 - v, v, 1 - u, u])
         ids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)
