@@ -6,8 +6,9 @@ issue's 50k), then the same head with the back of the skull cut away down to 50k
 face, where the wrinkles are, is untouched). The ten wrinkles (forehead, glabella, crow's feet,
 nasolabial folds, neck) are placed on hm08 vertices (subdivision keeps the original indices; on
 the cut head they are found again by position) with the add-on's default depth, width and taper.
-Printed per head: the time of the operator's work split into the core (path, band, refinement
-plan, erosion) and the Blender side (mesh refinement from arrays, normals, shape keys, record),
+Printed per head: the time of the operator's work (best and median of RUNS; stages: the best
+of each over the runs) split into the core (path, band, refinement plan, erosion) and the
+Blender side (mesh refinement from arrays, normals, shape keys, record),
 and the ratio against a baseline measured in the same run: one bmesh round trip
 (``from_mesh`` + ``to_mesh``) of the same mesh, about what any bmesh-based apply costs at least.
 """
@@ -32,7 +33,7 @@ WRINKLES = {
     "neck": [1610, 1559, 3707],
 }
 CUTS = 3
-RUNS = 3
+RUNS = 5
 
 
 def _head(bpy):
@@ -116,18 +117,18 @@ def _measure(obj, label):
           f"{len(obj.headaging_wrinkles.items)} wrinkles (depth/width/taper {first.depth * 1e3:.2f}/"
           f"{first.width * 1e3:.2f}/{first.taper * 1e3:.2f} mm)")
     baseline = min(_bmesh_round_trip(obj.data) for _ in range(RUNS))
-    best = None
+    totals, tm = [], {}
     for _ in range(RUNS):
         if ws.is_aged(obj):
             ws.clear_aging(obj)
         t = time.perf_counter()
         report = ws.apply_aging(obj)
-        total = time.perf_counter() - t
-        if best is None or total < best[0]:
-            best = (total, report)
-    total, report = best
-    tm = report["timings"]
-    print(f"  apply_aging: {total * 1e3:.0f} ms (target 500 ms), {report['vertices_added']} vertices added")
+        totals.append(time.perf_counter() - t)
+        for k, v in report["timings"].items():  # the machine is shared: best of the runs, stage by stage
+            tm[k] = min(tm.get(k, v), v)
+    total = min(totals)
+    print(f"  apply_aging: {total * 1e3:.0f} ms (target 500 ms; best of {RUNS}, median "
+          f"{sorted(totals)[RUNS // 2] * 1e3:.0f} ms), {report['vertices_added']} vertices added")
     print(f"  core {tm['core'] * 1e3:.0f} ms | blender {tm['blender'] * 1e3:.0f} ms: "
           + ", ".join(f"{k} {tm[k] * 1e3:.0f} ms" for k in
                       ("read_mesh", "record_json", "refine_mesh", "normals_displace", "shape_key_record")))

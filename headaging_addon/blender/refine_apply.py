@@ -424,8 +424,10 @@ def apply_plan(plan, obj, mesh=None):
         _write(attrs[name], data)
     for g, (rows, vals) in groups.items():
         add = obj.vertex_groups[g].add
-        for i, w in zip((rows + n).tolist(), vals.tolist()):
-            add([i], w, "REPLACE")
+        order = np.argsort(vals, kind="stable")  # one call per distinct weight (a group of 1.0s: one call)
+        cuts = np.flatnonzero(np.diff(vals[order])) + 1
+        for idx, w in zip(np.split(rows[order] + n, cuts), vals[order][np.append(0, cuts)].tolist()):
+            add(idx.tolist(), w, "REPLACE")
     mesh.update()
     if custom_normals is not None:
         mesh.normals_split_custom_set(custom_normals.astype(np.float32))

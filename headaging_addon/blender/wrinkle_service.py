@@ -606,7 +606,8 @@ def _write_aging(obj, src, aging, groups, record_text, source, timings, base_nor
         wl.record, wl.source, wl.original_mesh = "", "", None
         bpy.data.meshes.remove(backup)
         raise
-    moved = sum((displaced - V2 for _, displaced in shapes), np.zeros_like(V2))
+    # every key moves along the same unit normals, so the keys together move by the summed erosion
+    moved = np.abs(sum(e for _, e in groups)) * np.linalg.norm(normals, axis=1)
     return {
         "object": obj.name,
         "vertices_before": n_before,
@@ -614,7 +615,7 @@ def _write_aging(obj, src, aging, groups, record_text, source, timings, base_nor
         "vertices_added": len(V2) - n_before,
         "faces_after": len(fs2) - 1,
         "shape_keys": [name for name, _ in shapes],
-        "max_displacement": float(np.max(np.linalg.norm(moved, axis=1), initial=0.0)),
+        "max_displacement": float(np.max(moved, initial=0.0)),
     }
 
 
