@@ -184,7 +184,7 @@ def band(surface, line, seed_faces, reach):
                                      lambda nb: line.closest(V[nb])[0] <= reach)
     region = np.union1d(region, seeds)
     r = len(region)
-    G = _s.local_graph(surface, region).tocoo()
+    lo, hi, gw = _s.local_graph_edges(surface, region)
     d_seed = line.closest(V[seeds])[0]
     mark = _s.local_index(surface, region)
     ls = mark[seeds]
@@ -192,8 +192,8 @@ def band(surface, line, seed_faces, reach):
     src = r
     full = sparse.csr_matrix(
         (
-            np.concatenate([G.data, np.maximum(d_seed, 1e-300)]),
-            (np.concatenate([G.row, np.full(len(ls), src)]), np.concatenate([G.col, ls])),
+            np.concatenate([gw, gw, np.maximum(d_seed, 1e-300)]),
+            (np.concatenate([lo, hi, np.full(len(ls), src)]), np.concatenate([hi, lo, ls])),
         ),
         shape=(r + 1, r + 1),
     )

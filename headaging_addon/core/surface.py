@@ -216,6 +216,19 @@ def release(surface, verts):
 def local_graph(surface, region):
     """Face-neighbour graph on ``region`` (vertex ids): CSR (r, r) over local indices.
 
+    The edges of :func:`local_graph_edges`, both ways.
+    """
+    r = len(region)
+    lo, hi, w = local_graph_edges(surface, region)
+    return sparse.csr_matrix(
+        (np.concatenate([w, w]), (np.concatenate([lo, hi]), np.concatenate([hi, lo]))), shape=(r, r)
+    )
+
+
+def local_graph_edges(surface, region):
+    """Edges ``(lo (e,), hi (e,), length (e,))`` of the face-neighbour graph on ``region``, over
+    local indices (``lo < hi``, each pair once).
+
     Two region vertices are joined when they share a face whose corners are all in the region;
     the weight is their straight distance. For a quad this adds its two diagonals to its four
     edges, so shortest paths on a quad grid turn in 45 degree steps instead of 90 degree ones.
@@ -240,17 +253,14 @@ def local_graph(surface, region):
         rows.append(block[:, i].ravel())
         cols.append(block[:, j].ravel())
     if not rows:
-        return sparse.csr_matrix((r, r))
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     a, b = np.concatenate(rows), np.concatenate(cols)
     lo, hi = np.minimum(a, b), np.maximum(a, b)
     key = np.unique(lo * r + hi)
     lo, hi = key // r, key % r
     P = surface.V[region]
     w = np.linalg.norm(P[hi] - P[lo], axis=1)
-    w = np.maximum(w, 1e-300)  # csgraph treats explicit zeros as missing edges
-    return sparse.csr_matrix(
-        (np.concatenate([w, w]), (np.concatenate([lo, hi]), np.concatenate([hi, lo]))), shape=(r, r)
-    )
+    return lo, hi, np.maximum(w, 1e-300)  # csgraph treats explicit zeros as missing edges
 
 
 def fan_triangles(surface, faces):

@@ -175,7 +175,7 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
         region = np.union1d(region, np.concatenate([va, vb]))
         visited += seen
         r = len(region)
-        G = _s.local_graph(surface, region)
+        lo, hi, gw = _s.local_graph_edges(surface, region)
         mark = _s.local_index(surface, region)
         la, lb = mark[va], mark[vb]
         _s.release(surface, region)
@@ -187,9 +187,8 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
         cols = np.concatenate([la, np.full(int(keep_b.sum()), dst)])
         w = np.concatenate([np.linalg.norm(V[va] - a, axis=1), np.linalg.norm(V[vb[keep_b]] - b, axis=1)])
         w = np.maximum(w, 1e-300)
-        Gc = G.tocoo()
         full = sparse.csr_matrix(
-            (np.concatenate([Gc.data, w]), (np.concatenate([Gc.row, rows]), np.concatenate([Gc.col, cols]))),
+            (np.concatenate([gw, gw, w]), (np.concatenate([lo, hi, rows]), np.concatenate([hi, lo, cols]))),
             shape=(r + 2, r + 2),
         )
         dist, pred = dijkstra(full, directed=True, indices=src, return_predecessors=True, limit=bound)

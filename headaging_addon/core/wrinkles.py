@@ -325,6 +325,7 @@ class _Patch:
         # patch vertices: the base ones used here (sorted), then every new vertex in order
         base = np.unique(np.concatenate([cv, plan.face_verts[plan.face_verts < n], touched]))
         self.base = base
+        self._vf = None  # vertex -> faces of the patch, made by faces_touching
         self.ids = np.concatenate([base, np.arange(n, n + p, dtype=np.int64)])
         self.fv = np.where(fv < n, np.searchsorted(base, np.minimum(fv, n - 1)), fv - n + len(base))
         self.fs = fs
@@ -338,14 +339,22 @@ class _Patch:
         return np.where(verts < self.n, np.searchsorted(self.base, np.minimum(verts, self.n - 1)), verts - self.n + nb)
 
     def faces_touching(self, local_verts):
-        """Faces (as fv, fs over patch indices) that use any of ``local_verts``."""
-        hit = np.zeros(len(self.ids), bool)
-        hit[local_verts] = True
-        sizes = np.diff(self.fs)
-        face_of = np.repeat(np.arange(len(sizes)), sizes)
-        use = np.bincount(face_of, hit[self.fv], minlength=len(sizes)) > 0
-        keep = np.repeat(use, sizes)
-        return self.fv[keep], np.concatenate([[0], np.cumsum(sizes[use])]).astype(np.int64)
+        """Faces (as fv, fs over patch indices, in patch face order) that use any of ``local_verts``.
+
+        Through a vertex-to-face table of the patch made on first use, so the cost follows
+        ``local_verts``, not the patch (which holds every wrinkle's band).
+        """
+        if self._vf is None:
+            sizes = np.diff(self.fs)
+            order = np.argsort(self.fv, kind="stable")
+            indptr = np.zeros(len(self.ids) + 1, np.int64)
+            np.cumsum(np.bincount(self.fv, minlength=len(self.ids)), out=indptr[1:])
+            self._vf = indptr, np.repeat(np.arange(len(sizes), dtype=np.int64), sizes)[order]
+        indptr, vf = self._vf
+        faces = np.unique(_s.gather(indptr, vf, local_verts)[1])
+        starts, sizes = self.fs[faces], self.fs[faces + 1] - self.fs[faces]
+        corners = np.repeat(starts - (np.cumsum(sizes) - sizes), sizes) + np.arange(int(sizes.sum()))
+        return self.fv[corners], np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
 
 def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surface=None, progress=None,
@@ -504,10 +513,13 @@ def _new_vertices_of(plan, patch, lines):
     W = plan.vert_weights.tocsr()
     parents = patch.local(W.indices)  # every parent is a corner of a replaced face: in the patch
     touch = []
-    for _, _, _, verts in lines:
-        mark = np.zeros(len(patch.ids), bool)
-        mark[patch.local(verts)] = True
-        touch.append(np.logical_or.reduceat(mark[parents], W.indptr[:-1]))
+    for first in range(0, len(lines), 62):  # one bit per wrinkle: one pass over the weights per 62
+        group = lines[first:first + 62]
+        mark = np.zeros(len(patch.ids), np.int64)
+        for bit, (_, _, _, verts) in enumerate(group):
+            mark[patch.local(verts)] |= np.int64(1) << np.int64(bit)
+        rows = np.bitwise_or.reduceat(mark[parents], W.indptr[:-1])  # every row has a parent
+        touch += [(rows >> np.int64(bit)) & 1 == 1 for bit in range(len(group))]
     loose = np.flatnonzero(~np.logical_or.reduce(touch))
     if len(loose):
         X = patch.X[patch.local(patch.n + loose)]
