@@ -78,7 +78,7 @@ def _bmesh_round_trip(mesh):
 
 
 def _crop(obj, keep):
-    """Delete the vertices at the back of the head (largest y; the face looks along -y) until about ``keep`` remain."""
+    """Delete the vertices at the back of the head (largest y: the face looks along -y), keeping ``keep``."""
     import bmesh
     import numpy as np
 
@@ -138,7 +138,8 @@ def _measure(obj, label):
             stages[k] = stages.get(k, 0.0) + v
     print("  core stages (summed over wrinkles): "
           + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in stages.items()))
-    print(f"  baseline bmesh round trip: {baseline * 1e3:.1f} ms; apply / baseline = {total / baseline:.1f}x, "
+    print(f"  baseline bmesh round trip: {baseline * 1e3:.1f} ms; "
+          f"apply / baseline = {total / baseline:.1f}x, "
           f"blender side / baseline = {tm['blender'] / baseline:.1f}x")
     ws.clear_aging(obj)
 

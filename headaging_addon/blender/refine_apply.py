@@ -292,7 +292,11 @@ def _int_attr(mesh, name, count, comps=1):
 
 
 def _vertex_group_rows(obj, mesh, plan):
-    """Weights of the new vertices per vertex group: ``{group index: (rows (t,), weights (t,))}``."""
+    """Weights of the new vertices per vertex group: ``{group index: (rows (t,), weights (t,))}``.
+
+    ``plan.vert_weights`` applied to the weights of the vertices they come from, clamped to (0, 1]
+    (a vertex group holds weights in [0, 1]; rows at 0 or below stay out of the group).
+    """
     if obj is None or not len(obj.vertex_groups):
         return {}
     W = plan.vert_weights.tocsr()
@@ -315,9 +319,9 @@ def _vertex_group_rows(obj, mesh, plan):
     for g in range(NW.shape[1]):
         lo, hi = NW.indptr[g], NW.indptr[g + 1]
         rows, vals = NW.indices[lo:hi], NW.data[lo:hi]
-        keep = vals > 0.0
+        keep = vals > 0.0  # smooth placement weights can overshoot a step in the weights: clamped to [0, 1]
         if keep.any():
-            out[g] = (rows[keep], vals[keep])
+            out[g] = (rows[keep], np.minimum(vals[keep], 1.0))
     return out
 
 
@@ -391,7 +395,8 @@ def apply_plan(plan, obj, mesh=None):
         elif domain == "FACE":
             data = data[face_src]
         elif floating:  # CORNER, as core.refine.apply_corner_data
-            data = np.concatenate([data[kc], (plan.corner_weights @ data.astype(np.float64)).astype(data.dtype)])
+            new = plan.corner_weights @ data.astype(np.float64)
+            data = np.concatenate([data[kc], new.astype(data.dtype)])
         else:
             if corner_argmax is None:
                 corner_argmax = np.concatenate([kc, _row_argmax(plan.corner_weights)])

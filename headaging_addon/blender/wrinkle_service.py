@@ -307,7 +307,8 @@ def packed_aging_record(aging):
         plan, vert_weights=sparse.csr_matrix((0, plan.n_base_verts)), removed_faces=z, face_verts=z,
         face_starts=np.zeros(1, dtype=np.int64), face_source=z,
         corner_weights=sparse.csr_matrix((0, plan.corner_weights.shape[1])))
-    record = dataclasses.replace(aging, plan=bare, erosion=np.zeros(len(aging.erosion)), _moved=None).to_dict()
+    bare_aging = dataclasses.replace(aging, plan=bare, erosion=np.zeros(len(aging.erosion)), _moved=None)
+    record = bare_aging.to_dict()
     out = {}
     for key, value in record["plan"].items():
         real = getattr(plan, key, None)
@@ -520,7 +521,8 @@ def is_wrinkle_key(name):
 
 def _sparse(erosion):
     nz = np.flatnonzero(erosion)
-    return {"indices": _packed_or_list(nz), "values": _packed_or_list(np.asarray(erosion, dtype=np.float64)[nz])}
+    values = np.asarray(erosion, dtype=np.float64)[nz]
+    return {"indices": _packed_or_list(nz), "values": _packed_or_list(values)}
 
 
 def record_groups(record, aging):

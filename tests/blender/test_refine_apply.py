@@ -47,9 +47,10 @@ def _keys(E):
     return np.minimum(E[:, 0], E[:, 1]) * (1 << 32) + np.maximum(E[:, 0], E[:, 1])
 
 
-def _weights(obj):
-    """(n,) weight of every vertex in the object's only vertex group (0 when not in it)."""
-    return np.array([v.groups[0].weight if len(v.groups) else 0.0 for v in obj.data.vertices])
+def _weights(obj, name="ramp"):
+    """(n,) weight of every vertex in the vertex group ``name`` (0 when not in it)."""
+    g = obj.vertex_groups[name].index
+    return np.array([next((e.weight for e in v.groups if e.group == g), 0.0) for v in obj.data.vertices])
 
 
 @pytest.fixture
@@ -76,6 +77,8 @@ def dressed(fresh_blend, hm08_dir):
     group = obj.vertex_groups.new(name="ramp")
     for i, w in enumerate((0.1 + 0.9 * (V[:, 0] - V[:, 0].min()) / np.ptp(V[:, 0])).tolist()):
         group.add([i], w, "REPLACE")
+    upper = np.flatnonzero(V[:, 2] > V[FOREHEAD[1], 2])  # cuts through the wrinkle band
+    obj.vertex_groups.new(name="upper").add(upper.tolist(), 1.0, "REPLACE")
     spec = WrinkleSpec(name="f", points=None, vertices=FOREHEAD, depth=0.0005, width=0.004, taper=0.01)
     plan = plan_wrinkle_aging(V, fv, fs, [spec]).plan
     assert plan.n_new_verts > 1000
@@ -93,7 +96,7 @@ def test_refined_mesh_carries_every_domain(fresh_blend, dressed):
     seam0 = _read(me, "uv_seam")[:, 0]
     uv0, col0, ramp0 = _read(me, "UVMap"), _read(me, "Col"), _read(me, "ramp")[:, 0]
     region0 = np.arange(len(fs0) - 1)
-    w0 = _weights(obj)
+    w0, u0 = _weights(obj), _weights(obj, "upper")
     n = len(V0)
 
     ra.apply_plan(plan, obj)
@@ -114,18 +117,24 @@ def test_refined_mesh_carries_every_domain(fresh_blend, dressed):
     np.testing.assert_allclose(col2[kept:], plan.corner_weights @ col0, atol=0.01)
     # faces: from their source face; points and vertex groups: interpolated
     np.testing.assert_array_equal(_read(me, "region")[:, 0], refine.apply_face_data(plan, region0))
-    np.testing.assert_array_equal(_read(me, "material_index")[:, 0], refine.apply_face_data(plan, region0 % 3))
-    np.testing.assert_array_equal(_read(me, "sharp_face")[:, 0], refine.apply_face_data(plan, region0 % 2 == 1))
+    for name, data in (("material_index", region0 % 3), ("sharp_face", region0 % 2 == 1)):
+        np.testing.assert_array_equal(_read(me, name)[:, 0], refine.apply_face_data(plan, data), err_msg=name)
     np.testing.assert_allclose(_read(me, "ramp")[:, 0], refine.apply_vertex_data(plan, ramp0), atol=1e-6)
     w2 = _weights(obj)
     np.testing.assert_array_equal(w2[:n], w0)
     np.testing.assert_allclose(w2[n:], plan.vert_weights @ w0, atol=1e-6)
+    u2 = _weights(obj, "upper")  # all 1.0 where set: the new vertices inside it are 1.0, the border ones less
+    np.testing.assert_array_equal(u2[:n], u0)
+    # (smooth placement overshoots a step in the weights; a vertex group clamps to [0, 1])
+    np.testing.assert_allclose(u2[n:], np.clip(plan.vert_weights @ u0, 0.0, 1.0), atol=1e-6)
+    assert 0 < np.sum(u2[n:] == 1.0) < plan.n_new_verts
 
     # edges: exactly those of the faces, each corner's edge joins it to the next corner,
     # the base edges still used first and in their order
     E2 = _edges(me)
     face_edges, _, _ = cmesh.unique_edges(fv2, fs2)
-    assert set(_keys(E2).tolist()) == set(_keys(np.asarray(face_edges)).tolist()) and len(E2) == len(face_edges)
+    assert len(E2) == len(face_edges)
+    assert set(_keys(E2).tolist()) == set(_keys(np.asarray(face_edges)).tolist())
     ce2 = _read(me, ".corner_edge")[:, 0]
     nxt = np.arange(1, len(fv2) + 1)
     nxt[fs2[1:] - 1] = fs2[:-1]
@@ -146,7 +155,8 @@ def test_refined_mesh_carries_every_domain(fresh_blend, dressed):
     assert split.sum() > 10
     pieces = np.zeros(len(new_edges), dtype=bool)
     for u, w in E0[split]:
-        on = _on_segment(flat[new_edges[:, 0]], flat[u], flat[w]) & _on_segment(flat[new_edges[:, 1]], flat[u], flat[w])
+        on = _on_segment(flat[new_edges[:, 0]], flat[u], flat[w])
+        on &= _on_segment(flat[new_edges[:, 1]], flat[u], flat[w])
         length = np.linalg.norm(flat[new_edges[on, 1]] - flat[new_edges[on, 0]], axis=1).sum()
         assert length == pytest.approx(np.linalg.norm(flat[w] - flat[u]), rel=1e-9)  # covered end to end
         pieces |= on
@@ -167,7 +177,8 @@ def test_custom_normals_follow(fresh_blend, dressed):
     V = meshio.get_positions(me)
     fv, fs = meshio.get_faces(me)
     N = cmesh.vertex_normals(V, fv, fs) + np.array([0.3, 0.0, 0.0])  # tilted: unlike the automatic ones
-    me.normals_split_custom_set_from_vertices((N / np.linalg.norm(N, axis=1, keepdims=True)).astype(np.float32))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    me.normals_split_custom_set_from_vertices(N.astype(np.float32))
     before = _corner_normals(me)
     ra.apply_plan(plan, obj)
     assert me.has_custom_normals
@@ -175,7 +186,8 @@ def test_custom_normals_follow(fresh_blend, dressed):
     kept = ra.kept_corners(plan, fs)
     np.testing.assert_allclose(after[: len(kept)], before[kept], atol=1e-2)  # int16 fan-space encoding
     want = plan.corner_weights @ before
-    np.testing.assert_allclose(after[len(kept):], want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-2)
+    want /= np.linalg.norm(want, axis=1, keepdims=True)
+    np.testing.assert_allclose(after[len(kept):], want, atol=1e-2)
 
 
 def _corner_normals(me):
