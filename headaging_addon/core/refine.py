@@ -102,6 +102,7 @@ class RefineTopology:
     fingerprint: str
     vc_indptr: np.ndarray  # (n+1,) int64: corners of vertex v are vc_corners[vc_indptr[v]:vc_indptr[v+1]]
     vc_corners: np.ndarray  # (k,) corner indices grouped by vertex
+    vc_faces: np.ndarray | None = None  # (k,) the face of each of those corners
     # (n,) float64 all-inf work array for sparse targets, made on first use and always given back all-inf
     _scratch: list = field(default_factory=list, repr=False, compare=False)
 
@@ -120,8 +121,9 @@ def prepare_refinement(n_verts, face_verts, face_starts):
     order = np.argsort(small, kind="stable").astype(np.int64)  # radix sort for int32
     indptr = np.zeros(n_verts + 1, np.int64)
     np.cumsum(np.bincount(face_verts, minlength=n_verts), out=indptr[1:])
+    face_of = np.repeat(np.arange(len(face_starts) - 1, dtype=np.int64), np.diff(face_starts))
     return RefineTopology(int(n_verts), len(face_starts) - 1, len(face_verts),
-                          topology_fingerprint(face_verts, face_starts), indptr, order)
+                          topology_fingerprint(face_verts, face_starts), indptr, order, face_of[order])
 
 
 def _csr_to_dict(M):
@@ -302,7 +304,8 @@ def plan_refinement(V, face_verts, face_starts, max_edge, *, min_angle_deg=None,
         raise HeadagingError("max_edge must be positive (use inf for no target); "
                              "it has zero, negative or NaN values")
     nbh = rb.Neighbourhood(n, face_verts, face_starts,
-                           *(() if topology is None else (topology.vc_indptr, topology.vc_corners)))
+                           *(() if topology is None else (topology.vc_indptr, topology.vc_corners,
+                                                          topology.vc_faces)))
     if verts is None:  # a dense (n,) array or a scalar
         bis = rb.Bisection(V, face_verts, face_starts, values, nbh, max_new_verts).run()
     else:

@@ -81,13 +81,13 @@ class Neighbourhood:
     """The faces around the vertices seen so far, with an edge table over those faces.
 
     ``vc_indptr``/``vc_corners`` (optional) is a CSR table vertex -> corners of the whole mesh
-    (from :func:`.refine.prepare_refinement`); without it each :meth:`cover` call scans the
-    corner array once (O(corners), vectorised).
+    (from :func:`.refine.prepare_refinement`), ``vc_faces`` the face of each of those corners;
+    without them each :meth:`cover` call scans the corner array once (O(corners), vectorised).
     """
 
-    def __init__(self, n, face_verts, face_starts, vc_indptr=None, vc_corners=None):
+    def __init__(self, n, face_verts, face_starts, vc_indptr=None, vc_corners=None, vc_faces=None):
         self.n, self.fv, self.fs = n, face_verts, face_starts
-        self.vc_indptr, self.vc_corners = vc_indptr, vc_corners
+        self.vc_indptr, self.vc_corners, self.vc_faces = vc_indptr, vc_corners, vc_faces
         self.covered = np.zeros(0, np.int64)  # sorted vertices whose faces are all known
         self.known = np.zeros(0, np.int64)  # sorted faces around the covered vertices
         self.edge_key = np.zeros(0, np.int64)  # one entry per (face, edge) use, sorted by key
@@ -107,7 +107,11 @@ class Neighbourhood:
         if not len(verts):
             return
         self.covered = np.union1d(self.covered, verts)
-        faces = np.searchsorted(self.fs, self._corners_around(verts), side="right") - 1
+        if self.vc_faces is not None:  # the prepared table knows the face of every corner
+            lo = self.vc_indptr[verts]
+            faces = self.vc_faces[ranges(lo, self.vc_indptr[verts + 1] - lo)]
+        else:
+            faces = np.searchsorted(self.fs, self._corners_around(verts), side="right") - 1
         faces = np.setdiff1d(faces, self.known)
         if not len(faces):
             return

@@ -101,7 +101,7 @@ def prepare_surface(V, face_verts, face_starts):
     if n == 0 or len(fv) == 0:
         raise MeshError("the mesh has no faces")
     topology = prepare_refinement(n, fv, fs)  # validates the faces too
-    vf_faces = _mesh.corner_face(fs)[topology.vc_corners]
+    vf_faces = topology.vc_faces
     normals = _vertex_normals(V, fv, fs, topology.vc_indptr, vf_faces)
     step = max(1, len(fv) // 100_000)
     sample = fv[::step], fv[_mesh.corner_next(fs)[::step]]

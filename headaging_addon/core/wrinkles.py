@@ -338,12 +338,19 @@ class _Patch:
         nb = len(self.base)
         return np.where(verts < self.n, np.searchsorted(self.base, np.minimum(verts, self.n - 1)), verts - self.n + nb)
 
-    def faces_touching(self, local_verts):
+    def faces_touching(self, local_verts, table=False):
         """Faces (as fv, fs over patch indices, in patch face order) that use any of ``local_verts``.
 
-        Through a vertex-to-face table of the patch made on first use, so the cost follows
-        ``local_verts``, not the patch (which holds every wrinkle's band).
+        ``table``: through a vertex-to-face table of the patch made on first use, so the cost
+        follows ``local_verts``, not the patch (which holds every wrinkle's band): for several
+        wrinkles. Else one scan of the patch's corners.
         """
+        if not table:
+            hit = np.zeros(len(self.ids), bool)
+            hit[local_verts] = True
+            sizes = np.diff(self.fs)
+            use = np.add.reduceat(hit[self.fv], self.fs[:-1]) > 0 if len(sizes) else np.zeros(0, bool)
+            return self.fv[np.repeat(use, sizes)], np.concatenate([[0], np.cumsum(sizes[use])]).astype(np.int64)
         if self._vf is None:
             sizes = np.diff(self.fs)
             order = np.argsort(self.fv, kind="stable")
@@ -439,7 +446,7 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         t1 = time.perf_counter()
         moved = loc[e != 0]
         if len(moved) and s.depth > 0:
-            fv, fs = patch.faces_touching(moved)
+            fv, fs = patch.faces_touching(moved, table=len(lines) > 2)
             el = np.zeros(len(patch.ids))
             el[loc] = e
             scale, tilt = _e.max_safe_scale(patch.X, patch.N, el, fv, fs, max_tilt=max_tilt_deg)
