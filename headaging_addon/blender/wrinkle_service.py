@@ -32,9 +32,9 @@ What *Apply Aging* leaves on an object (see ``wrinkle_props`` for the stored dat
   re-applying starts from the original and *Clear Aging* gives it back vertex for vertex.
 
 Edits made to the aged mesh itself (sculpting, shape keys added later) are discarded by a
-re-apply or a Clear: both start from the stored original. A re-apply gives the object a fresh
-copy of the original mesh datablock (the aged one is deleted); the copy takes the aged mesh's
-name, material slots and custom properties. Objects with a Multires modifier are refused.
+re-apply or a Clear: both start from the stored original (a re-apply copies its geometry back
+into the aged mesh datablock, which keeps its name, materials and properties; a Clear gives the
+object the stored datablock itself). Objects with a Multires modifier are refused.
 """
 
 from __future__ import annotations
@@ -491,24 +491,6 @@ def _restore(obj, original):
     obj.data.update()
 
 
-def _replace_mesh(obj, mesh):
-    """Give ``obj`` the mesh datablock ``mesh`` in place of its own, which is deleted.
-
-    ``mesh`` takes the old one's name, material slots and custom properties (what the artist may
-    have changed on an aged mesh); its geometry and attributes are its own.
-    """
-    old = obj.data
-    name = old.name
-    mesh.materials.clear()
-    for mat in old.materials:
-        mesh.materials.append(mat)
-    for key in old.keys():
-        mesh[key] = old[key]
-    obj.data = mesh
-    bpy.data.meshes.remove(old)
-    mesh.name = name
-
-
 def group_key_name(group):
     """Name of the shape key that holds the wrinkles of ``group``: "Wrinkles" or "Wrinkles: <group>"."""
     return SHAPE_KEY if not group else f"{SHAPE_KEY}: {group}"
@@ -575,8 +557,8 @@ def _write_aging(obj, src, aging, groups, record_text, source, timings, base_nor
             base_normals = cmesh.vertex_normals(V_base, fv_base, fs_base)
         if obj.data.shape_keys is not None:
             obj.shape_key_clear()
-        if src is not obj.data:  # re-apply: start again from a copy of the original
-            _replace_mesh(obj, src.copy())
+        if src is not obj.data:  # re-apply: the original geometry back first (bmesh copies every layer)
+            _restore(obj, src)
         V2, fv2, fs2 = refine_apply.apply_plan(aging.plan, obj)
         timings["refine_mesh"] = time.perf_counter() - t
         t = time.perf_counter()

@@ -271,19 +271,20 @@ def test_clear_restores_exactly_and_reapply_starts_from_original(fresh_blend, hm
 
 
 def test_reapply_keeps_what_was_set_on_the_aged_mesh(fresh_blend, hm08_dir):
-    """Re-applying starts from a copy of the original but keeps the mesh's name, materials and properties."""
+    """Re-applying starts from the original's geometry in the same mesh datablock (name, materials, properties)."""
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     name, meshes = obj.data.name, len(bpy.data.meshes)
     add_forehead(obj)
     ws.apply_aging(obj)
-    aged_vertices = len(obj.data.vertices)
+    aged_vertices, aged = len(obj.data.vertices), obj.data.as_pointer()
     skin = bpy.data.materials.new("Aged skin")
     obj.data.materials.append(skin)
     obj.data["note"] = "set after aging"
     obj.headaging_wrinkles.items[0].depth = 2 * DEPTH
     ws.apply_aging(obj)
-    assert obj.data.name == name and len(bpy.data.meshes) == meshes + 1  # the aged mesh and the original
+    assert obj.data.as_pointer() == aged and obj.data.name == name
+    assert len(bpy.data.meshes) == meshes + 1  # the aged mesh and the original
     assert obj.data.materials[-1] == skin and obj.data["note"] == "set after aging"
     assert len(obj.data.vertices) == aged_vertices
     original = obj.headaging_wrinkles.original_mesh
