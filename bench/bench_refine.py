@@ -2,8 +2,9 @@
 
 The meshes are wavy quad grids; the band is the same on both in faces (a strip about 6 faces
 wide and 60 long whose edges must become 1.5 or 3 times shorter), so a local method costs the
-same on both. Printed per mesh: the one-time :func:`prepare_refinement`, the plan with it (the
-wrinkle pipeline's case; flat and smooth placement), the plan without it (vectorised scans and
+same on both. Printed per mesh: the one-time :func:`prepare_refinement`, the plan with it (flat
+and smooth placement), the same with the targets given as a ``(vertices, values)`` pair (the
+wrinkle pipeline's case: no (n,) pass at all), the plan without it (vectorised scans and
 hashing of the whole mesh), and the whole-mesh baseline measured in the same run: what a naive
 planner does per call before it splits anything (global edge table with ``np.unique``, every edge
 length, the too-long test).
@@ -66,6 +67,9 @@ def main():
             t_plan, plan = best_of(lambda: refine.plan_refinement(V, fv, fs, target, topology=topo), 7)
             t_smooth, _ = best_of(
                 lambda: refine.plan_refinement(V, fv, fs, target, topology=topo, smooth=True), 3)
+            band = np.flatnonzero(np.isfinite(target))
+            t_pair, _ = best_of(
+                lambda: refine.plan_refinement(V, fv, fs, (band, target[band]), topology=topo, smooth=True), 5)
             t_scan, _ = best_of(lambda: refine.plan_refinement(V, fv, fs, target), 3)
             t_naive, too_long = best_of(lambda: naive_whole_mesh(V, fv, fs, target), 2)
             rows[side, factor] = t_plan
@@ -75,6 +79,7 @@ def main():
                   f"{st['vertices_added']} new vertices")
             print(f"    plan with prepared topology        {t_plan * 1e3:8.2f} ms")
             print(f"    same, smooth placement             {t_smooth * 1e3:8.2f} ms")
+            print(f"    same, targets as (vertices, values) {t_pair * 1e3:7.2f} ms")
             print(f"    plan without (scans + hash)        {t_scan * 1e3:8.2f} ms")
             print(f"    baseline: whole-mesh edge table    {t_naive * 1e3:8.2f} ms  "
                   f"(ratio baseline / plan = {t_naive / t_plan:.1f}x)")

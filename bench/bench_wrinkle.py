@@ -1,9 +1,9 @@
 """One wrinkle on a 1M-vertex and on a 50k-vertex mesh with the same band (core only).
 
 Meshes: wavy quad grids with the same 1-unit edge length (1001 x 1001 and 225 x 225 vertices);
-the same wrinkle (60 units long, width 5, depth 0.4, resolution 2 so that the band is
-refined to edges of 0.375-0.83) in the middle of both, so the band, the
-refinement and the factors are the same work on both. Reported:
+the same wrinkle (60 units long, width 5, depth 0.4, resolution 2, so that the steep zone is
+refined to edges of at most 0.5 and the shoulders to at most 1.25) in the middle of both, so the
+band, the refinement and the factors are the same work on both. Reported:
 
 - one-time preparation per mesh: ``prepare_surface`` (normals, vertex->face table from the
   refinement helper's ``prepare_refinement``, which it calls, and the k-d tree), per million
@@ -15,7 +15,10 @@ refinement and the factors are the same work on both. Reported:
   vertices over the whole mesh, the factors of every vertex, and displacing every vertex.
 
 Targets (issue 3): one wrinkle <= 30 ms on 1M and <= 2x its 50k time; preparation < 0.5 s per
-million vertices.
+million vertices. Measured on the project's 2-core machine shared with other jobs (so wall and CPU
+times vary by +-30 % between runs): at the start of the speed work 76-128 ms on 1M (6534 new
+vertices; path 15, band 5, refine 39, factors 6, fold check 4 ms); after it about 50 ms (5077 new
+vertices; path 15, band 4, refine 21, factors 3.5, fold check 3.5 ms), ratio 1M / 50k about 1.
 """
 
 from __future__ import annotations

@@ -62,9 +62,11 @@ Replay representation (:class:`RefinementPlan`)
   operations: + - * / sqrt and comparisons). Only the angle statistics use libm (arccos).
 
 Cost: the work grows with the refined region, not the mesh. Pass ``topology=prepare_refinement(...)``
-(built once per mesh: vertex-to-corner table and fingerprint) to make a plan cost independent of the
-mesh size (beyond two vectorised passes over ``max_edge``); without it each plan does a few
-vectorised O(corners) scans and hashes the face arrays.
+(built once per mesh: vertex-to-corner and corner-to-face tables and fingerprint) and ``max_edge``
+as a pair ``(vertices, targets)`` to make a plan cost independent of the mesh size (with an (n,)
+``max_edge`` array, two vectorised passes over it remain); without ``topology`` each plan does a
+few vectorised O(corners) scans and hashes the face arrays. Measured (bench_wrinkle, 1M-vertex
+grid, 5 077 new vertices, smooth placement, loaded 2-core machine): about 21 ms a plan.
 """
 
 from __future__ import annotations

@@ -27,8 +27,8 @@
    tests/core/test_wrinkle_aging.py's grid: the largest depth error stays the groove's).
    The per-vertex targets cannot localise refinement below the base
    mesh's own spacing: on a mesh much coarser than the width, every face the line crosses is
-   refined whole. (A forehead line of the hm08 head, 7.6 cm long and 3.5 mm wide on 5 mm
-   quads, adds about 13 000 vertices at resolution 1; the count grows with ``resolution^2``.
+   refined whole. (A forehead line of the hm08 head, 9 cm long and 3.5 mm wide on 5 mm
+   quads, adds about 15 000 vertices at resolution 1; the count grows with ``resolution^2``.
    Rendered close up, resolution 1 shows slight unevenness along the lit rim of the groove;
    2 removes it at four times the vertices.)
 4. the erosion of each wrinkle on its band vertices and on the new vertices interpolated from
