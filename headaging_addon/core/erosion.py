@@ -300,8 +300,7 @@ def max_safe_scale(X, N, e, face_verts, face_starts, max_tilt=80.0, iterations=3
     if len(starts) < 2:
         return 1.0, 0.0
     a, b = fv, fv[corner_next(starts)]
-    move = e[:, None] * N
-    A, B, dA, dB = X[a], X[b], move[a], move[b]
+    A, B, dA, dB = X[a], X[b], e[a, None] * N[a], e[b, None] * N[b]  # only the faces' own vertices
     n0 = np.add.reduceat(_cross(A, B), starts[:-1], axis=0)
     len0 = np.sqrt(np.einsum("ij,ij->i", n0, n0))
 

@@ -325,7 +325,6 @@ class _Patch:
         # patch vertices: the base ones used here (sorted), then every new vertex in order
         base = np.unique(np.concatenate([cv, plan.face_verts[plan.face_verts < n], touched]))
         self.base = base
-        self._vf = None  # vertex -> faces of the patch, made by faces_touching
         self.ids = np.concatenate([base, np.arange(n, n + p, dtype=np.int64)])
         self.fv = np.where(fv < n, np.searchsorted(base, np.minimum(fv, n - 1)), fv - n + len(base))
         self.fs = fs
@@ -338,30 +337,13 @@ class _Patch:
         nb = len(self.base)
         return np.where(verts < self.n, np.searchsorted(self.base, np.minimum(verts, self.n - 1)), verts - self.n + nb)
 
-    def faces_touching(self, local_verts, table=False):
-        """Faces (as fv, fs over patch indices, in patch face order) that use any of ``local_verts``.
-
-        ``table``: through a vertex-to-face table of the patch made on first use, so the cost
-        follows ``local_verts``, not the patch (which holds every wrinkle's band): for several
-        wrinkles. Else one scan of the patch's corners.
-        """
-        if not table:
-            hit = np.zeros(len(self.ids), bool)
-            hit[local_verts] = True
-            sizes = np.diff(self.fs)
-            use = np.add.reduceat(hit[self.fv], self.fs[:-1]) > 0 if len(sizes) else np.zeros(0, bool)
-            return self.fv[np.repeat(use, sizes)], np.concatenate([[0], np.cumsum(sizes[use])]).astype(np.int64)
-        if self._vf is None:
-            sizes = np.diff(self.fs)
-            order = np.argsort(self.fv, kind="stable")
-            indptr = np.zeros(len(self.ids) + 1, np.int64)
-            np.cumsum(np.bincount(self.fv, minlength=len(self.ids)), out=indptr[1:])
-            self._vf = indptr, np.repeat(np.arange(len(sizes), dtype=np.int64), sizes)[order]
-        indptr, vf = self._vf
-        faces = np.unique(_s.gather(indptr, vf, local_verts)[1])
-        starts, sizes = self.fs[faces], self.fs[faces + 1] - self.fs[faces]
-        corners = np.repeat(starts - (np.cumsum(sizes) - sizes), sizes) + np.arange(int(sizes.sum()))
-        return self.fv[corners], np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    def faces_touching(self, local_verts):
+        """Faces (as fv, fs over patch indices, in patch face order) that use any of ``local_verts``."""
+        hit = np.zeros(len(self.ids), bool)
+        hit[local_verts] = True
+        sizes = np.diff(self.fs)
+        use = np.add.reduceat(hit[self.fv], self.fs[:-1]) > 0 if len(sizes) else np.zeros(0, bool)
+        return self.fv[np.repeat(use, sizes)], np.concatenate([[0], np.cumsum(sizes[use])]).astype(np.int64)
 
 
 def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surface=None, progress=None,
@@ -446,7 +428,7 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         t1 = time.perf_counter()
         moved = loc[e != 0]
         if len(moved) and s.depth > 0:
-            fv, fs = patch.faces_touching(moved, table=len(lines) > 2)
+            fv, fs = patch.faces_touching(moved)
             el = np.zeros(len(patch.ids))
             el[loc] = e
             scale, tilt = _e.max_safe_scale(patch.X, patch.N, el, fv, fs, max_tilt=max_tilt_deg)
