@@ -1,8 +1,8 @@
 """Apply a :class:`~headaging_addon.core.refine.RefinementPlan` to a Blender mesh, in place, from arrays.
 
 The plan (computed by the core, deterministic) says which faces to replace and by what; this
-module carries it out with bulk array writes (no bmesh: about 10x faster) and keeps every piece
-of Blender data it can:
+module carries it out with bulk array writes (no bmesh: several times faster, see
+``bench/bench_apply_aging.py``) and keeps every piece of Blender data it can:
 
 - vertices: the base vertices keep their indices and all their data (vertex groups included);
   the new ones are appended in plan order at ``plan.vert_weights @ V`` (a replay on a derived
@@ -325,6 +325,54 @@ def _vertex_group_rows(obj, mesh, plan):
     return out
 
 
+def _refined_layers(mesh, plan, counts, kc, face_src, edge_src, edge_face):
+    """Every attribute of ``mesh`` (but the topology ones) for the refined element counts.
+
+    counts: ``{domain: count after refinement}``; kc: kept corners; face_src: (m2,) base face of
+    every refined face; edge_src, edge_face: as :func:`refined_edges` gives them.
+    Returns ``([(name, data (count, components))], names of attributes to remove)``.
+    """
+    corner_argmax = vert_argmax = None
+    layers, drop = [], []
+    for attr in mesh.attributes:
+        name, domain, data_type = attr.name, attr.domain, attr.data_type
+        if name in _STRUCTURE or domain not in counts:
+            continue
+        if data_type not in _LAYOUT:
+            if domain != "POINT":  # the new points just get the default
+                drop.append(name)
+            continue
+        data = _read(attr)
+        floating = data_type in _FLOAT_TYPES
+        if not floating and len(data) and not np.any(data != data[0]):  # constant: often selection flags
+            layers.append((name, np.broadcast_to(data[0], (counts[domain], data.shape[1]))))
+            continue
+        if domain == "POINT":
+            if floating:
+                new = plan.vert_weights @ data.astype(np.float64)  # (scipy is slower on float32)
+            else:
+                vert_argmax = _row_argmax(plan.vert_weights) if vert_argmax is None else vert_argmax
+                new = data[vert_argmax]
+            data = np.concatenate([data, new.astype(data.dtype)])
+        elif domain == "EDGE":
+            data = _take(data, edge_src)
+            face_flag = _FACE_FLAG_OF_EDGE.get(name)
+            if face_flag and face_flag in mesh.attributes:  # an edge inside a selected/hidden face is too
+                inside = edge_face >= 0
+                data[inside] = _read(mesh.attributes[face_flag])[edge_face[inside]]
+        elif domain == "FACE":
+            data = data[face_src]
+        elif floating:  # CORNER, as core.refine.apply_corner_data
+            new = plan.corner_weights @ data.astype(np.float64)
+            data = np.concatenate([data[kc], new.astype(data.dtype)])
+        else:
+            if corner_argmax is None:
+                corner_argmax = np.concatenate([kc, _row_argmax(plan.corner_weights)])
+            data = data[corner_argmax]
+        layers.append((name, data))
+    return layers, drop
+
+
 def apply_plan(plan, obj, mesh=None):
     """Refine ``mesh`` (default ``obj.data``) by ``plan``, in place.
 
@@ -359,49 +407,9 @@ def apply_plan(plan, obj, mesh=None):
         raise RuntimeError("the refinement plan shrinks the mesh (a bug): it only ever adds elements")
     V2 = refine.apply_positions(plan, V)
 
+    counts = {"POINT": n + p, "EDGE": e2, "FACE": m2, "CORNER": k2}
     face_src = np.concatenate([kf, plan.face_source]).astype(np.int64)
-    corner_argmax = vert_argmax = None
-    layers = []  # (name, data (count2, comps)) to write after the resize
-    drop = []
-    for attr in mesh.attributes:
-        name, domain, data_type = attr.name, attr.domain, attr.data_type
-        if name in _STRUCTURE:
-            continue
-        if data_type not in _LAYOUT:
-            if domain != "POINT":
-                drop.append(name)
-            continue
-        data = _read(attr)
-        count2 = {"POINT": n + p, "EDGE": e2, "FACE": m2, "CORNER": k2}.get(domain)
-        if count2 is None:
-            continue
-        floating = data_type in _FLOAT_TYPES
-        if not floating and len(data) and not np.any(data != data[0]):  # constant: often selection flags
-            layers.append((name, np.broadcast_to(data[0], (count2, data.shape[1]))))
-            continue
-        if domain == "POINT":
-            if floating:
-                new = plan.vert_weights @ data.astype(np.float64)  # (scipy is slower on float32)
-            else:
-                vert_argmax = _row_argmax(plan.vert_weights) if vert_argmax is None else vert_argmax
-                new = data[vert_argmax]
-            data = np.concatenate([data, new.astype(data.dtype)])
-        elif domain == "EDGE":
-            data = _take(data, edge_src)
-            face_flag = _FACE_FLAG_OF_EDGE.get(name)
-            if face_flag and face_flag in mesh.attributes:  # an edge inside a selected/hidden face is too
-                inside = edge_face >= 0
-                data[inside] = _read(mesh.attributes[face_flag])[edge_face[inside]]
-        elif domain == "FACE":
-            data = data[face_src]
-        elif floating:  # CORNER, as core.refine.apply_corner_data
-            new = plan.corner_weights @ data.astype(np.float64)
-            data = np.concatenate([data[kc], new.astype(data.dtype)])
-        else:
-            if corner_argmax is None:
-                corner_argmax = np.concatenate([kc, _row_argmax(plan.corner_weights)])
-            data = data[corner_argmax]
-        layers.append((name, data))
+    layers, drop = _refined_layers(mesh, plan, counts, kc, face_src, edge_src, edge_face)
     custom_normals = None
     if mesh.has_custom_normals:
         buf = np.empty(k * 3, dtype=np.float32)

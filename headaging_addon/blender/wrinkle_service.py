@@ -260,7 +260,9 @@ def _packed_array(arr):
     exactly, and every reader's ``np.frombuffer`` takes any of these)."""
     arr = np.asarray(arr).reshape(-1)
     if arr.dtype.kind == "f":  # NaN compares unequal: kept as float64
-        dtype = next((t for t in ("<f2", "<f4") if np.array_equal(arr.astype(t), arr)), "<f8")
+        dtype = "<f8"
+        if np.array_equal(arr.astype("<f4"), arr):  # float16 values are a subset of float32 ones
+            dtype = "<f2" if np.array_equal(arr.astype("<f2"), arr) else "<f4"
     else:
         small = not len(arr) or (arr.min() >= -2**31 and arr.max() < 2**31)
         dtype = "<i4" if small else "<i8"
