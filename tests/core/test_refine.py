@@ -263,6 +263,30 @@ def test_prepared_topology_gives_the_same_plan():
         refine.plan_refinement(V[:-1], fv[:-4], fs[:-1], target[:-1], topology=topo)
 
 
+def test_targets_as_vertex_value_pairs_give_the_same_plan():
+    V, F = grid(10, 10, z=lambda x, y: 0.1 * np.cos(4 * x))
+    fv, fs = mesh.faces_from_array(F)
+    target = disk_targets(V, np.array([0.2, 0.7, 0.0]), 0.3, 0.04)
+    target[np.flatnonzero(np.isfinite(target))[::3]] = 0.03
+    band = np.flatnonzero(np.isfinite(target))
+    topo = refine.prepare_refinement(len(V), fv, fs)
+    dense = refine.plan_refinement(V, fv, fs, target, topology=topo, smooth=True).to_dict()
+    assert dense["stats"]["vertices_added"] > 0
+    # a vertex given twice takes its smaller target; a bigger one repeated changes nothing
+    verts = np.concatenate([band, band[::2]])
+    values = np.concatenate([target[band], target[band[::2]] * 2.0])
+    for kw in ({"topology": topo}, {}):
+        pair = refine.plan_refinement(V, fv, fs, (verts[::-1], values[::-1]), smooth=True, **kw).to_dict()
+        assert pair == dense
+    assert np.all(np.isinf(topo.target_scratch()))  # the work array is given back
+    assert refine.plan_refinement(V, fv, fs, (np.zeros(0, int), np.zeros(0)), topology=topo).is_empty
+    for bad, words in [((band, target[band][:-1]), "vertex indices but"), ((band + len(V), target[band]), "in 0.."),
+                       ((band, -target[band]), "positive"), ((band,), "pair")]:
+        with pytest.raises(HeadagingError, match=words):
+            refine.plan_refinement(V, fv, fs, bad, topology=topo)
+    assert np.all(np.isinf(topo.target_scratch()))
+
+
 def test_face_and_vertex_data_follow_the_plan():
     V, F = grid(5, 5)
     fv, fs = mesh.faces_from_array(F)
