@@ -50,15 +50,15 @@ def _outer_neighbours(nbh, fv, fs, edges):
     s = np.sort(np.concatenate([A, Bf], axis=1), axis=1)
     regular = np.all(s[:, ::2] == s[:, 1::2], axis=1) & np.all(s[:, 2::2] > s[:, 1:-1:2], axis=1)
     centre, A, Bf, ring = centre[regular], A[regular], Bf[regular], s[regular, ::2]
-    # beside[g, j, k]: ring j and ring k are the two neighbours in one corner pair (or j == k)
-    lo, hi = np.minimum(A, Bf), np.maximum(A, Bf)
-    rj, rk = ring[:, :, None], ring[:, None, :]
-    pair_lo, pair_hi = np.minimum(rj, rk)[..., None], np.maximum(rj, rk)[..., None]
-    beside = np.any((pair_lo == lo[:, None, None, :]) & (pair_hi == hi[:, None, None, :]), axis=3)
-    beside |= np.eye(4, dtype=bool)
-    single = (~beside).sum(axis=2) == 1  # (g, 4): ring vertex j has exactly one opposite
-    opposite = ring[np.arange(len(ring))[:, None], np.argmax(~beside, axis=2)]
-    g, j = np.nonzero(single)
+    # the two ring vertices sharing a corner pair with ring vertex j (its mates); the remaining
+    # ring vertex is its opposite, defined when the mates differ
+    rj = ring[:, :, None]
+    with_a, with_b = A[:, None, :] == rj, Bf[:, None, :] == rj  # (g, 4 ring, 4 pairs)
+    mate_hi = np.maximum(np.where(with_a, Bf[:, None, :], -1), np.where(with_b, A[:, None, :], -1)).max(axis=2)
+    big = np.iinfo(np.int64).max
+    mate_lo = np.minimum(np.where(with_a, Bf[:, None, :], big), np.where(with_b, A[:, None, :], big)).min(axis=2)
+    opposite = ring.sum(axis=1, keepdims=True) - ring - mate_lo - mate_hi
+    g, j = np.nonzero(mate_lo != mate_hi)
     keys = (centre[g] << np.int64(32)) | ring[g, j]
     order = np.argsort(keys)
     keys, across = keys[order], opposite[g, j][order]
@@ -111,18 +111,24 @@ def smooth_weights(bis, n, fv, fs):
     is_quad = (fs[home + 1] - fs[home]) == 4
     side = np.where(is_quad[:, 0], 0, np.where(is_quad[:, 1], 1, -1))
     quad_rows = np.flatnonzero(side >= 0)
-    rows_ids, rows_w, rows_r = [], [], []
-    # vertices in triangles only: flat weights over the triangle's corners
+    # each row's entries in a fixed order (flat: its 4 corners; quad: the 4 curves' stencils, then
+    # the 4 corners of the bilinear term), laid out row by row, duplicates summed by scipy
+    counts = np.zeros(p, np.int64)
     flat = np.flatnonzero(side < 0)
-    if len(flat):
+    counts[flat] = rb.SUPPORT
+    counts[quad_rows] = 20
+    indptr = np.zeros(p + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    ids, w = np.empty(int(indptr[-1]), np.int64), np.empty(int(indptr[-1]))
+    if len(flat):  # vertices in triangles only: flat weights over the triangle's corners
         f = home[flat, 0]
-        corner_v = fv[fs[f, None] + np.minimum(np.arange(rb.SUPPORT), 2)]
-        w = local[flat, 0].copy()
-        rows_ids.append(corner_v), rows_w.append(w), rows_r.append(np.repeat(flat[:, None], rb.SUPPORT, 1))
+        at = indptr[flat, None] + np.arange(rb.SUPPORT)
+        ids[at] = fv[fs[f, None] + np.minimum(np.arange(rb.SUPPORT), 2)]
+        w[at] = local[flat, 0]
     if len(quad_rows):
         f = home[quad_rows, side[quad_rows]]
-        w = local[quad_rows, side[quad_rows]]
-        u, v = w[:, 1] + w[:, 2], w[:, 2] + w[:, 3]
+        lw = local[quad_rows, side[quad_rows]]
+        u, v = lw[:, 1] + lw[:, 2], lw[:, 2] + lw[:, 3]
         # the four edge curves of every home quad (once per quad, then per vertex), as directed
         # edges c0->c1, c3->c2, c0->c3, c1->c2 of its corners c0..c3
         quads, which = np.unique(f, return_inverse=True)
@@ -130,21 +136,19 @@ def smooth_weights(bis, n, fv, fs):
         ends_q = np.stack([cq[:, [0, 1]], cq[:, [3, 2]], cq[:, [0, 3]], cq[:, [1, 2]]])  # (4, Q, 2)
         out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2))
         which = which.reshape(-1)
-        c = cq[which]
         ends = ends_q[:, which].reshape(-1, 2)
         a_out = out_a.reshape(4, -1)[:, which].reshape(-1)
         b_out = out_b.reshape(4, -1)[:, which].reshape(-1)
         params = np.concatenate([u, u, v, v])
         blend = np.concatenate([1 - v, v, 1 - u, u])
-        ids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)
-        r = np.tile(quad_rows, 4)
-        rows_ids.append(ids), rows_w.append(cw * blend[:, None]), rows_r.append(np.repeat(r[:, None], 4, 1))
+        cids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)  # (4 pq, 4), curve by curve
+        pq = len(quad_rows)
         bilinear = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
-        rows_ids.append(c), rows_w.append(-bilinear), rows_r.append(np.repeat(quad_rows[:, None], 4, 1))
-    ids = np.concatenate([x.reshape(-1) for x in rows_ids])
-    w = np.concatenate([x.reshape(-1) for x in rows_w])
-    r = np.concatenate([x.reshape(-1) for x in rows_r])
-    out = sparse.csr_matrix((w, (r, ids)), shape=(p, n))
+        at = indptr[quad_rows, None] + np.arange(20)
+        ids[at] = np.concatenate([cids.reshape(4, pq, 4).transpose(1, 0, 2).reshape(pq, 16), cq[which]], axis=1)
+        w[at] = np.concatenate([(cw * blend[:, None]).reshape(4, pq, 4).transpose(1, 0, 2).reshape(pq, 16),
+                                -bilinear], axis=1)
+    out = sparse.csr_matrix((w, ids, indptr), shape=(p, n))
     out.sum_duplicates()
     out.data[np.abs(out.data) < 1e-15] = 0.0
     out.eliminate_zeros()
