@@ -183,8 +183,8 @@ def refined_edges(plan, face_verts, face_starts, edges, corner_edges, *, sources
     starts = new[first_use]  # corner that creates each new edge
     new_edges = np.stack([a[starts], b[starts]], axis=1)
 
-    edges2 = np.concatenate([E[keep], new_edges]).astype(np.int64)
-    corner_edges2 = np.concatenate([remap[ce[kc]], corner_edge_added]).astype(np.int64)
+    edges2 = np.concatenate([E[keep], new_edges])
+    corner_edges2 = np.concatenate([remap[ce[kc]], corner_edge_added])
     if not sources:
         return edges2, corner_edges2, None, None
     support = _corner_supports(plan, fv)
@@ -373,24 +373,26 @@ def _refined_layers(mesh, plan, counts, kc, face_src, edge_src, edge_face):
     return layers, drop
 
 
-def apply_plan(plan, obj, mesh=None):
+def apply_plan(plan, obj, mesh=None, *, base=None):
     """Refine ``mesh`` (default ``obj.data``) by ``plan``, in place.
 
     obj: the object using ``mesh`` (its vertex groups get the new vertices' weights; may be
     ``None`` for a mesh without vertex groups). The mesh must have no shape keys. Raises
     :class:`~headaging_addon.core.errors.TopologyMismatch` (nothing changed) when the plan was made
-    for another topology. Returns the refined mesh as ``(V2 (n+p, 3) float64, face_verts2,
-    face_starts2)``: what was written, for the caller's next step.
+    for another topology. base: ``(V, face_verts, face_starts)`` of ``mesh`` when the caller has
+    just read them (saves reading them again). Returns the refined mesh as ``(V2 (n+p, 3)
+    float64, face_verts2, face_starts2)``: what was written, for the caller's next step.
     """
     from ..core import refine
 
     mesh = obj.data if mesh is None else mesh
     if mesh.shape_keys is not None:
         raise RuntimeError(f"{mesh.name} has shape keys: clear them before refining (a bug)")
-    fv, fs = meshio.get_faces(mesh)
     n, e, k, m = len(mesh.vertices), len(mesh.edges), len(mesh.loops), len(mesh.polygons)
+    if base is None or (len(base[0]), len(base[1]), len(base[2])) != (n, k, m + 1):
+        base = meshio.get_positions(mesh), *meshio.get_faces(mesh)
+    V, fv, fs = base
     refine.check_topology(plan, n, fv, fs)
-    V = meshio.get_positions(mesh)
     if plan.is_empty:
         return V, fv, fs
     kc = kept_corners(plan, fs)

@@ -539,11 +539,12 @@ def _group_erosions(obj, aging):
             for group, names in groups.items()]
 
 
-def _write_aging(obj, src, aging, groups, record_text, source, timings, base_normals=None):
+def _write_aging(obj, src, aging, groups, record_text, source, timings, base_normals=None, base=None):
     """Refine ``obj.data`` from ``src`` by ``aging.plan``; write the group shape keys, attribute and record.
 
     groups: ``[(shape key name, erosion (n+p,))]``. base_normals: (n, 3) area-weighted unit vertex
-    normals of ``src`` when already known (the core's ``SurfaceMesh.normals``), else computed here.
+    normals of ``src`` when already known (the core's ``SurfaceMesh.normals``), else computed here;
+    base: ``(V, face_verts, face_starts)`` of ``src`` when already read.
     """
     from ..core.wrinkles import displace, displacement_normals
 
@@ -561,7 +562,7 @@ def _write_aging(obj, src, aging, groups, record_text, source, timings, base_nor
             obj.shape_key_clear()
         if src is not obj.data:  # re-apply: the original geometry back first (bmesh copies every layer)
             _restore(obj, src)
-        V2, fv2, fs2 = refine_apply.apply_plan(aging.plan, obj)
+        V2, fv2, fs2 = refine_apply.apply_plan(aging.plan, obj, base=base)
         timings["refine_mesh"] = time.perf_counter() - t
         t = time.perf_counter()
         erosion = np.asarray(aging.erosion, dtype=np.float64)
@@ -650,7 +651,7 @@ def apply_aging(obj, progress=None):
         progress(0.8, "writing the mesh")
 
     report = _write_aging(obj, src, aging, [(key, e) for _, key, _, e in groups], text, "", timings,
-                          base_normals=surface.normals)
+                          base_normals=surface.normals, base=(V, fv, fs))
     if progress:
         progress(1.0, "done")
     timings["total"] = time.perf_counter() - started
