@@ -109,7 +109,8 @@ def test_equals_numpy_core_real_skins(comp, skins_dir, young_name, ref_name):
     y = srgb_to_linear(_block_mean(imageio.read_image(str(skins_dir / young_name))[0][..., :3], 8))
     r = srgb_to_linear(_block_mean(imageio.read_image(str(skins_dir / ref_name))[0][..., :3], 8))
     mask = (y.max(axis=-1) > 0.01).astype(np.float32)
-    for sigma, m in ((2.0, None), (5.0, mask)):
+    # sigma 2: the core's direct convolution; 5: its full DCT; 40: its pruned DCT
+    for sigma, m in ((2.0, None), (5.0, mask), (40.0, mask)):
         got = comp.run_group(y, r, sigma, mask=m)[..., :3]
         assert np.abs(got - quotient_transfer(y, r, sigma, mask=m)).max() < 1e-3
 
