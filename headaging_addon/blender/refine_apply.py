@@ -285,6 +285,14 @@ def _write(attr, data):
     attr.data.foreach_set(key, np.ascontiguousarray(data, dtype=dtype).reshape(-1))
 
 
+def _varies(attr):
+    """False for an attribute with the same value everywhere (it is written as that constant)."""
+    if attr.data_type not in _LAYOUT:
+        return False
+    data = _read(attr)
+    return attr.data_type in _FLOAT_TYPES or bool(len(data) and np.any(data != data[0]))
+
+
 def _int_attr(mesh, name, count, comps=1):
     buf = np.empty(count * comps, dtype=np.int32)
     mesh.attributes[name].data.foreach_get("value", buf)
@@ -402,7 +410,7 @@ def apply_plan(plan, obj, mesh=None, *, base=None):
 
     E = _int_attr(mesh, ".edge_verts", e, 2)
     ce = _int_attr(mesh, ".corner_edge", k)
-    edge_layers = any(a.domain == "EDGE" and a.name not in _STRUCTURE for a in mesh.attributes)
+    edge_layers = any(_varies(a) for a in mesh.attributes if a.domain == "EDGE" and a.name not in _STRUCTURE)
     E2, ce2, edge_src, edge_face = refined_edges(plan, fv, fs, E, ce, sources=edge_layers, kept=kc)
     p, e2, k2, m2 = plan.n_new_verts, len(E2), len(fv2), len(fs2) - 1
     if min(e2 - e, k2 - k, m2 - m) < 0:
