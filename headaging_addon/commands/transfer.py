@@ -55,12 +55,13 @@ def run(args):
     if args.record:
         record = read_json(args.record, "aging record")
         aging = ws.load_aging(record)
+        record = ws.encode_record(record)  # encoded once, copied to every target as it is
         base_name = os.path.basename(args.record)
         wrinkles = list(aging.wrinkles)
     else:
         obj, base_report = age_file(args.base, args.spec, args.object)
         base_name = obj.name
-        record = ws.aging_record(obj)
+        record = obj.headaging_wrinkles.record  # the stored text: no decode/encode per target
         aging = ws.load_aging(record)
         wrinkles = base_report["wrinkles"]
 

@@ -129,8 +129,9 @@ def vertex_normals(V, face_verts, face_starts):
     V = np.asarray(V, dtype=np.float64)
     area_normals = face_normals(V, face_verts, face_starts, normalize=False)
     per_corner = np.repeat(area_normals, face_sizes(face_starts), axis=0)
-    N = np.zeros_like(V)
-    np.add.at(N, np.asarray(face_verts, dtype=np.int64), per_corner)
+    fv = np.asarray(face_verts, dtype=np.int64)
+    # one bincount per axis: an order of magnitude faster than np.add.at
+    N = np.stack([np.bincount(fv, per_corner[:, k], minlength=len(V)) for k in range(3)], axis=1)
     norm = np.linalg.norm(N, axis=1, keepdims=True)
     return N / np.where(norm > 0, norm, 1.0)
 
