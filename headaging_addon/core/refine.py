@@ -365,7 +365,10 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     W = refine_smooth.smooth_weights(bis, n, fv, fs) if smooth else _weights(bis, n, fv, fs)
     corner_w = _corner_weights(bis, tri, source, fv, fs)
     edges = bis.T.view("e")[rows]
-    a, b, c = np.sort(bis.E.len[edges], axis=1).T
+    L = bis.E.len[edges]
+    lo01, hi01 = np.minimum(L[:, 0], L[:, 1]), np.maximum(L[:, 0], L[:, 1])
+    a, c = np.minimum(lo01, L[:, 2]), np.maximum(hi01, L[:, 2])  # each triangle's sides, sorted: a <= b <= c
+    b = np.maximum(lo01, np.minimum(hi01, L[:, 2]))
     angles = np.degrees(np.arccos(np.clip((b * b + c * c - a * a) / (2 * b * c), -1.0, 1.0)))  # opposite a
     ratio = bis.E.len[edges] / bis.E.tgt[edges]
     before = _min_corner_angle(bis.V, fv, fs, removed)
@@ -421,10 +424,11 @@ def _corner_weights(bis, tri, source, fv, fs):
     face = np.repeat(source, 3)
     local = bis.local_weights(tri.reshape(-1), face)
     used = np.flatnonzero(local.reshape(-1) > 0)  # row-major: rows in order, slots ascending
+    row = used // rb.SUPPORT
     indptr = np.zeros(len(local) + 1, np.int64)
-    np.cumsum(np.bincount(used // rb.SUPPORT, minlength=len(local)), out=indptr[1:])
-    corner = np.repeat(fs[face], rb.SUPPORT) + np.tile(np.arange(rb.SUPPORT), len(face))
-    return sparse.csr_matrix((local.reshape(-1)[used], corner[used], indptr), shape=(len(local), len(fv)))
+    np.cumsum(np.bincount(row, minlength=len(local)), out=indptr[1:])
+    corner = fs[face[row]] + (used - rb.SUPPORT * row)
+    return sparse.csr_matrix((local.reshape(-1)[used], corner, indptr), shape=(len(local), len(fv)))
 
 
 def check_topology(plan, n_verts, face_verts, face_starts):

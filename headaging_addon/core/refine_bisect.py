@@ -102,11 +102,11 @@ class Neighbourhood:
         return np.flatnonzero(mask[self.fv])
 
     def cover(self, verts):
-        """Make every face around the vertices ``verts`` known."""
-        verts = np.setdiff1d(verts, self.covered)
+        """Make every face around the distinct vertices ``verts`` known."""
+        verts = np.setdiff1d(verts, self.covered, assume_unique=True)  # callers pass distinct vertices
         if not len(verts):
             return
-        self.covered = np.union1d(self.covered, verts)
+        self.covered = np.sort(np.concatenate([self.covered, verts]))  # disjoint: the union
         if self.vc_faces is not None:  # the prepared table knows the face of every corner
             lo = self.vc_indptr[verts]
             faces = self.vc_faces[ranges(lo, self.vc_indptr[verts + 1] - lo)]
@@ -136,7 +136,7 @@ class Columns:
         self._spec = spec
         self.size = 0
         for name, (shape, dtype) in spec.items():
-            setattr(self, name, np.empty((1024,) + shape, dtype))
+            setattr(self, name, np.empty((4096,) + shape, dtype))
 
     def append(self, **values):
         """Append rows given for every column; returns their indices."""
@@ -144,7 +144,7 @@ class Columns:
         need = self.size + k
         cap = len(getattr(self, next(iter(self._spec))))
         if need > cap:
-            cap = max(need, 2 * cap)
+            cap = max(need, 4 * cap)  # few regrowths: each copies every column
             for name in self._spec:
                 old = getattr(self, name)
                 grown = np.empty((cap,) + old.shape[1:], old.dtype)
@@ -209,9 +209,9 @@ class Bisection:
     def local_weights(self, ids, faces):
         """Weights (k, SUPPORT) of vertices ``ids`` over the corners of base faces ``faces`` holding them."""
         new = ids >= self.n
-        j = np.maximum(ids - self.n, 0)
-        side = (self.P.home[j, 0] != faces).astype(np.int64)
-        out = self.P.local[j, side]
+        j2 = 2 * np.maximum(ids - self.n, 0)  # rows of the (2 cap, ...) flat views below
+        side = self.P.home.reshape(-1)[j2] != faces
+        out = self.P.local.reshape(-1, SUPPORT)[j2 + side]
         base = np.flatnonzero(~new)
         if len(base):
             out[base] = 0.0
@@ -251,7 +251,8 @@ class Bisection:
             rows, edges = self._split(self._terminal(marked))
             # marks persist until their edge is halved; new marks: too-long new edges, and the
             # longest edge of a changed triangle that holds a marked edge
-            has = E.marked[self.T.e[rows]].any(axis=1)
+            m = E.marked[self.T.e[rows]]
+            has = m[:, 0] | m[:, 1] | m[:, 2]
             fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(rows[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
 
@@ -385,9 +386,7 @@ class Bisection:
         a face not yet refined joins (the transition ring).
         """
         E = self.E
-        fresh = np.unique(fresh)
-        fresh = fresh[~E.marked[fresh]]
-        E.marked[fresh] = True
+        fresh = self._unmarked(fresh)
         while len(fresh):
             look = fresh[E.base[fresh] & ~E.checked[fresh]]
             if len(look):
@@ -399,15 +398,23 @@ class Bisection:
                                     "where the mesh must be refined")
                 self._activate(np.setdiff1d(faces, self.faces))
             tris = E.tri[fresh].reshape(-1)
-            longest = np.unique(self._longest(tris[tris >= 0]))
-            fresh = longest[~E.marked[longest]]
-            E.marked[fresh] = True
+            fresh = self._unmarked(self._longest(tris[tris >= 0]))
+
+    def _unmarked(self, edges):
+        """The distinct unmarked edges among ``edges``, ascending (as ``np.unique``), now marked."""
+        E = self.E
+        seen = np.zeros(E.size, bool)
+        seen[edges] = True
+        seen &= ~E.view("marked")
+        fresh = np.flatnonzero(seen)
+        E.marked[fresh] = True
+        return fresh
 
     def _terminal(self, marked):
         """Marked edges that are the longest edge of every triangle using them."""
         t = self.E.tri[marked]
         ok = (t < 0) | (self._longest(np.maximum(t, 0)) == marked[:, None])
-        return marked[ok.all(axis=1)]
+        return marked[ok[:, 0] & ok[:, 1]]
 
     def _split(self, terminal):
         """Halve the ``terminal`` edges in all their triangles (one round, conforming)."""
@@ -441,10 +448,13 @@ class Bisection:
         t, j = pair_tri[keep], np.repeat(np.arange(len(terminal)), 2)[keep]
         slot = np.tile([0, 1], len(terminal))[keep]  # the halves keep the slot layout of their edge
         i = T.best[t]
-        v = T.v[t]
-        r = np.arange(len(t))
-        vi, vj, opp = v[r, i], v[r, (i + 1) % 3], v[r, (i + 2) % 3]
-        e_next, e_prev = T.e[t, (i + 1) % 3], T.e[t, (i + 2) % 3]
+        # slots i, i+1, i+2 (mod 3) of each triangle through the flat (3 cap,) views
+        s0 = 3 * t + i
+        s1 = 3 * t + (i + 1) % 3
+        s2 = 3 * t + (i + 2) % 3
+        tv, te = T.v.reshape(-1), T.e.reshape(-1)
+        vi, vj, opp = tv[s0], tv[s1], tv[s2]
+        e_next, e_prev = te[s1], te[s2]
         m = mid_of[j]
         from_lo = vi == lo[j]
         e_vi = np.where(from_lo, half_lo[j], half_hi[j])
@@ -466,10 +476,12 @@ class Bisection:
 
 def local_corner(fv, fs, faces, verts):
     """Position (0..size-1) of vertex ``verts[i]`` among the corners of face ``faces[i]``."""
-    size = fs[faces + 1] - fs[faces]
+    start = fs[faces]
+    end = fs[faces + 1]
     found = np.zeros(len(faces), np.int64)
     for j in range(1, SUPPORT):
-        found = np.where((j < size) & (fv[fs[faces] + np.minimum(j, size - 1)] == verts), j, found)
+        at = start + j
+        found[(at < end) & (fv[np.minimum(at, end - 1)] == verts)] = j
     return found
 
 

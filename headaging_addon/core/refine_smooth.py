@@ -36,17 +36,15 @@ def _outer_neighbours(nbh, fv, fs, edges):
     over the vertices: (g, 4) tables of each regular vertex's corner pairs.
     """
     verts = np.unique(edges)
-    start, count, corners = _corners_of(nbh, fv, fs, verts)
-    face = np.searchsorted(fs, corners, side="right") - 1
-    first, size = fs[face], fs[face + 1] - fs[face]
-    at = corners - first
-    after, before = fv[first + (at + 1) % size], fv[first + (at - 1) % size]
-    quad = size == 4
+    start, count, corners, face = _corners_of(nbh, fv, fs, verts)
     four = np.flatnonzero(count == 4)
     at = start[four, None] + np.arange(4)
-    four, at = four[quad[at].all(axis=1)], at[quad[at].all(axis=1)]
+    first = fs[face[at]]
+    quad = (fs[face[at] + 1] - first == 4).all(axis=1)
+    four, first = four[quad], first[quad]
+    at = corners[at[quad]] - first  # (g, 4) each corner's place in its quad
     centre = verts[four]
-    A, Bf = after[at], before[at]  # (g, 4) each corner's pair (next, previous) around ``centre``
+    A, Bf = fv[first + (at + 1) % 4], fv[first + (at - 1) % 4]  # each corner's pair (next, previous)
     s = np.sort(np.concatenate([A, Bf], axis=1), axis=1)
     regular = np.all(s[:, ::2] == s[:, 1::2], axis=1) & np.all(s[:, 2::2] > s[:, 1:-1:2], axis=1)
     centre, A, Bf, ring = centre[regular], A[regular], Bf[regular], s[regular, ::2]
@@ -73,26 +71,34 @@ def _outer_neighbours(nbh, fv, fs, edges):
 
 
 def _corners_of(nbh, fv, fs, verts):
-    """Every corner at the sorted vertices ``verts``, grouped by vertex: ``(start, count, corners)``.
+    """Every corner at the sorted vertices ``verts``, grouped by vertex, and its face:
+    ``(start, count, corners, faces)``.
 
-    Through the prepared vertex-to-corner table when the neighbourhood has one (no scan).
+    Through the prepared vertex-to-corner (and corner-to-face) tables when the neighbourhood has
+    them (no scan).
     """
     if nbh.vc_indptr is not None:
         lo = nbh.vc_indptr[verts]
         count = nbh.vc_indptr[verts + 1] - lo
-        return np.cumsum(count) - count, count, nbh.vc_corners[rb.ranges(lo, count)]
+        at = rb.ranges(lo, count)
+        corners = nbh.vc_corners[at]
+        faces = (nbh.vc_faces[at] if nbh.vc_faces is not None
+                 else np.searchsorted(fs, corners, side="right") - 1)
+        return np.cumsum(count) - count, count, corners, faces
     nbh.cover(verts)
     corners = rb.face_corners(fs, nbh.known)[0]
     corners = corners[np.isin(fv[corners], verts)]
     corners = corners[np.argsort(fv[corners], kind="stable")]
     start = np.searchsorted(fv[corners], verts, side="left")
-    return start, np.searchsorted(fv[corners], verts, side="right") - start, corners
+    return (start, np.searchsorted(fv[corners], verts, side="right") - start, corners,
+            np.searchsorted(fs, corners, side="right") - 1)
 
 
 def _curve(a, b, a_out, b_out, s):
     """Stencil (k, 4) ids [a, b, a', b'] and weights of the Hermite edge curve a->b at parameter s (k,)."""
-    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    s2, s3 = s**2, s**3
+    h00, h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
+    h01, h11 = -2 * s3 + 3 * s2, s3 - s2
     has_a, has_b = a_out >= 0, b_out >= 0
     # m_a = (b - a') / 2 or b - a ; m_b = (b' - a) / 2 or b - a
     wa = h00 - np.where(has_a, 0.0, h10) - np.where(has_b, 0.5 * h11, h11)
@@ -144,10 +150,18 @@ def smooth_weights(bis, n, fv, fs):
         cids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)  # (4 pq, 4), curve by curve
         pq = len(quad_rows)
         bilinear = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
-        at = indptr[quad_rows, None] + np.arange(20)
-        ids[at] = np.concatenate([cids.reshape(4, pq, 4).transpose(1, 0, 2).reshape(pq, 16), cq[which]], axis=1)
-        w[at] = np.concatenate([(cw * blend[:, None]).reshape(4, pq, 4).transpose(1, 0, 2).reshape(pq, 16),
-                                -bilinear], axis=1)
+        # a quad row: the 4 curves' stencils (curve by curve), then the bilinear term's 4 corners
+        qids, qw = np.empty((pq, 20), np.int64), np.empty((pq, 20))
+        qids[:, :16].reshape(pq, 4, 4)[:] = cids.reshape(4, pq, 4).transpose(1, 0, 2)
+        qids[:, 16:] = cq[which]
+        np.multiply(cw.reshape(4, pq, 4).transpose(1, 0, 2), blend.reshape(4, pq, 1).transpose(1, 0, 2),
+                    out=qw[:, :16].reshape(pq, 4, 4))
+        np.negative(bilinear, out=qw[:, 16:])
+        if len(flat):
+            at = indptr[quad_rows, None] + np.arange(20)
+            ids[at], w[at] = qids, qw
+        else:  # every row is a quad row: the blocks are the whole layout
+            ids, w = qids.reshape(-1), qw.reshape(-1)
     out = sparse.csr_matrix((w, ids, indptr), shape=(p, n))
     out.sum_duplicates()
     out.data[np.abs(out.data) < 1e-15] = 0.0
