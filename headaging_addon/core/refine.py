@@ -361,10 +361,10 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     removed = np.sort(bis.faces)[changed]
     rows = np.flatnonzero(np.isin(bis.T.view("src"), removed))
     rows = rows[np.argsort(bis.T.view("src")[rows], kind="stable")]
-    tri, source = bis.T.view("v")[rows], bis.T.view("src")[rows]
+    tri, source = rb.rows(bis.T.view("v"), rows), bis.T.view("src")[rows]
     W = refine_smooth.smooth_weights(bis, n, fv, fs) if smooth else _weights(bis, n, fv, fs)
     corner_w = _corner_weights(bis, tri, source, fv, fs)
-    edges = bis.T.view("e")[rows]
+    edges = rb.rows(bis.T.view("e"), rows)
     L = bis.E.len[edges]
     lo01, hi01 = np.minimum(L[:, 0], L[:, 1]), np.maximum(L[:, 0], L[:, 1])
     a, c = np.minimum(lo01, L[:, 2]), np.maximum(hi01, L[:, 2])  # each triangle's sides, sorted: a <= b <= c
@@ -396,7 +396,7 @@ def _min_corner_angle(V, fv, fs, faces):
     for s in (3, 4):
         sel = faces[sizes == s]
         if len(sel):
-            worst = min(worst, float(rb.polygon_angles(V[fv[fs[sel, None] + np.arange(s)]]).min()))
+            worst = min(worst, float(rb.polygon_angles(rb.rows(V, fv[fs[sel, None] + np.arange(s)])).min()))
     return worst
 
 

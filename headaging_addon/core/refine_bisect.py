@@ -38,6 +38,12 @@ def key_vertices(keys):
     return keys >> _SHIFT, keys & _LOW
 
 
+def rows(A, idx):
+    """``A[idx]`` for an (m, ...) array: the same rows, through ``np.take`` (several times faster
+    than fancy indexing of rows in numpy 1.26)."""
+    return np.take(A, idx, axis=0)
+
+
 def lengths(P, Q):
     """Euclidean distances between rows of ``P`` and ``Q`` (..., 3), summed in a fixed order."""
     d = Q - P
@@ -198,9 +204,9 @@ class Bisection:
     def pos(self, ids):
         new = ids >= self.n
         if not new.any():
-            return self.V[ids]
-        return np.where(new[..., None], self.P.pos[np.maximum(ids - self.n, 0)],
-                        self.V[np.minimum(ids, self.n - 1)])
+            return rows(self.V, ids)
+        return np.where(new[..., None], rows(self.P.pos, np.maximum(ids - self.n, 0)),
+                        rows(self.V, np.minimum(ids, self.n - 1)))
 
     def tgt_of(self, ids):
         return np.where(ids >= self.n, self.P.tgt[np.maximum(ids - self.n, 0)],
@@ -211,7 +217,7 @@ class Bisection:
         new = ids >= self.n
         j2 = 2 * np.maximum(ids - self.n, 0)  # rows of the (2 cap, ...) flat views below
         side = self.P.home.reshape(-1)[j2] != faces
-        out = self.P.local.reshape(-1, SUPPORT)[j2 + side]
+        out = rows(self.P.local.reshape(-1, SUPPORT), j2 + side)
         base = np.flatnonzero(~new)
         if len(base):
             out[base] = 0.0
@@ -233,7 +239,7 @@ class Bisection:
         faces = self.nbh.known
         corners, nxt, owner = face_corners(self.fs, faces)
         a, b = self.fv[corners], self.fv[nxt]
-        too = lengths(self.V[a], self.V[b]) > np.minimum(self.target[a], self.target[b])
+        too = lengths(rows(self.V, a), rows(self.V, b)) > np.minimum(self.target[a], self.target[b])
         self.region = np.unique(faces[owner[too]])
         if not len(self.region):  # nothing too long: no vertex to add
             return self
@@ -248,12 +254,12 @@ class Bisection:
             marked = np.flatnonzero(E.view("marked"))
             if not len(marked):
                 return self
-            rows, edges = self._split(self._terminal(marked))
+            changed, edges = self._split(self._terminal(marked))
             # marks persist until their edge is halved; new marks: too-long new edges, and the
             # longest edge of a changed triangle that holds a marked edge
-            m = E.marked[self.T.e[rows]]
+            m = E.marked[rows(self.T.e, changed)]
             has = m[:, 0] | m[:, 1] | m[:, 2]
-            fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(rows[has])])
+            fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(changed[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
 
     def _new_edges(self, a, b, base, length=None, target=None):
@@ -271,16 +277,17 @@ class Bisection:
         order = np.argsort(edges, kind="stable")
         edges, tris = edges[order], tris[order]
         first = np.searchsorted(edges, edges, side="left")
-        slot = (self.E.tri[edges] >= 0).sum(axis=1) + np.arange(len(edges)) - first
+        t = rows(self.E.tri, edges)
+        slot = (t[:, 0] >= 0).astype(np.int64) + (t[:, 1] >= 0) + np.arange(len(edges)) - first
         if np.any(slot > 1):
             lo, hi = self.E.v[edges[np.argmax(slot > 1)]]
             raise MeshError(f"edge {lo}-{hi} is used by more than two faces (non-manifold) "
                             "where the mesh must be refined")
         self.E.tri[edges, slot] = tris
 
-    def _update_best(self, rows):
-        """Slot of the longest edge of triangles ``rows``; ties go to the larger edge key."""
-        e = self.T.e[rows]
+    def _update_best(self, tris):
+        """Slot of the longest edge of triangles ``tris``; ties go to the larger edge key."""
+        e = rows(self.T.e, tris)
         L = self.E.len[e]
         L0, L1, L2 = L[:, 0], L[:, 1], L[:, 2]
         best = np.where(L1 > L0, 1, 0)
@@ -290,7 +297,7 @@ class Bisection:
         if len(tie):
             K = np.where(L[tie] == top[tie, None], self.E.key[e[tie]], -1)
             best[tie] = np.argmax(K, axis=1)
-        self.T.best[rows] = best
+        self.T.best[tris] = best
 
     def _activate(self, faces, strict=True):
         """Triangulate ``faces`` into the working set. Unsuitable faces raise (``strict``) or are skipped."""
@@ -328,7 +335,7 @@ class Bisection:
         tri[first[~quad]] = fv[st[~quad, None] + np.arange(3)]
         tri[first[quad]], tri[first[quad] + 1] = _split_quads(self.V, fv[st[quad, None] + np.arange(4)])
         src = np.repeat(faces, ntri)
-        P = self.V[tri]
+        P = rows(self.V, tri)
         edge = lengths(P, np.roll(P, -1, axis=1)).max(axis=1)
         area2 = norm(cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
         flat = ~(area2 > 1e-12 * edge * edge)
@@ -356,9 +363,9 @@ class Bisection:
         all_keys = np.concatenate([self.base_keys, fresh])
         order = np.argsort(all_keys)
         self.base_keys, self.base_ids = all_keys[order], np.concatenate([self.base_ids, fresh_ids])[order]
-        rows = self.T.append(v=tri, e=tri_edge, src=src, best=0)
-        self._attach(tri_edge.reshape(-1), np.repeat(rows, 3))
-        self._update_best(rows)
+        added = self.T.append(v=tri, e=tri_edge, src=src, best=0)
+        self._attach(tri_edge.reshape(-1), np.repeat(added, 3))
+        self._update_best(added)
 
     def _suitable(self, faces):
         """Faces that :meth:`_activate` accepts: triangles and quads, distinct corners, not flat."""
@@ -369,7 +376,7 @@ class Bisection:
         q = fv[np.minimum(fs[faces, None] + np.arange(4), fs[faces + 1, None] - 1)]
         distinct = (q[:, 0] != q[:, 1]) & (q[:, 1] != q[:, 2]) & (q[:, 2] != q[:, 0])
         distinct &= (sizes == 3) | ((q[:, 3] != q[:, 0]) & (q[:, 3] != q[:, 1]) & (q[:, 3] != q[:, 2]))
-        P = self.V[q]
+        P = rows(self.V, q)
         n1 = cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
         n2 = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0])
         scale = lengths(P[:, 0], P[:, 2]) ** 2
@@ -397,7 +404,7 @@ class Bisection:
                     raise MeshError(f"edge {lo}-{hi} is used by {counts.max()} faces (non-manifold) "
                                     "where the mesh must be refined")
                 self._activate(np.setdiff1d(faces, self.faces))
-            tris = E.tri[fresh].reshape(-1)
+            tris = rows(E.tri, fresh).reshape(-1)
             fresh = self._unmarked(self._longest(tris[tris >= 0]))
 
     def _unmarked(self, edges):
@@ -412,7 +419,7 @@ class Bisection:
 
     def _terminal(self, marked):
         """Marked edges that are the longest edge of every triangle using them."""
-        t = self.E.tri[marked]
+        t = rows(self.E.tri, marked)
         ok = (t < 0) | (self._longest(np.maximum(t, 0)) == marked[:, None])
         return marked[ok[:, 0] & ok[:, 1]]
 
@@ -424,10 +431,12 @@ class Bisection:
             raise HeadagingError(f"refinement needs more than {self.max_new} new vertices: "
                                  "max_edge is too small for the region")
         self.batches.append(p)
-        lo, hi = E.v[terminal].T
+        ev = rows(E.v, terminal)
+        lo, hi = ev[:, 0], ev[:, 1]
         # the new vertex lies in one or two base faces (its homes): its weights over the corners of each
-        home = T.src[E.tri[terminal]]
-        home = np.where(E.tri[terminal] >= 0, home, home[:, :1])  # a boundary edge: one face, twice
+        et = rows(E.tri, terminal)
+        home = T.src[et]
+        home = np.where(et >= 0, home, home[:, :1])  # a boundary edge: one face, twice
         k = len(terminal)
         ends = self.local_weights(np.concatenate([lo, hi, lo, hi]),
                                   np.concatenate([home[:, 0], home[:, 0], home[:, 1], home[:, 1]]))
@@ -443,7 +452,7 @@ class Bisection:
                                  np.concatenate([half_len, half_len]), np.concatenate([t_lo, t_hi]))
         half_lo, half_hi = halves[: len(terminal)], halves[len(terminal):]
         # one (edge, triangle) pair per triangle bisected, in edge order then edge slot order
-        pair_tri = E.tri[terminal].reshape(-1)
+        pair_tri = et.reshape(-1)
         keep = pair_tri >= 0
         t, j = pair_tri[keep], np.repeat(np.arange(len(terminal)), 2)[keep]
         slot = np.tile([0, 1], len(terminal))[keep]  # the halves keep the slot layout of their edge
@@ -459,19 +468,19 @@ class Bisection:
         from_lo = vi == lo[j]
         e_vi = np.where(from_lo, half_lo[j], half_hi[j])
         e_vj = np.where(from_lo, half_hi[j], half_lo[j])
-        e_mo = self._new_edges(m, opp, False, lengths(mid_pos[j], self.pos(opp)),
+        e_mo = self._new_edges(m, opp, False, lengths(rows(mid_pos, j), self.pos(opp)),
                                np.minimum(np.maximum(t_lo, t_hi)[j], self.tgt_of(opp)))
-        T.v[t] = np.stack([vi, m, opp], axis=1)
-        T.e[t] = np.stack([e_vi, e_mo, e_prev], axis=1)
+        tv[3 * t], tv[3 * t + 1], tv[3 * t + 2] = vi, m, opp  # column by column: cheaper than rows
+        te[3 * t], te[3 * t + 1], te[3 * t + 2] = e_vi, e_mo, e_prev
         t2 = T.append(v=np.stack([m, vj, opp], axis=1), e=np.stack([e_vj, e_next, e_mo], axis=1),
                       src=T.src[t], best=0)
         E.tri[e_next, np.where(E.tri[e_next, 0] == t, 0, 1)] = t2
         E.tri[e_vi, slot] = t
         E.tri[e_vj, slot] = t2
-        E.tri[e_mo] = np.stack([t, t2], axis=1)
-        rows = np.concatenate([t, t2])
-        self._update_best(rows)
-        return rows, np.concatenate([halves, e_mo])
+        E.tri[e_mo, 0], E.tri[e_mo, 1] = t, t2
+        changed = np.concatenate([t, t2])
+        self._update_best(changed)
+        return changed, np.concatenate([halves, e_mo])
 
 
 def local_corner(fv, fs, faces, verts):
@@ -491,7 +500,7 @@ def _split_quads(V, q):
     The other diagonal is used when the shorter one would give a triangle facing against the
     quad (a non-convex quad whose shorter diagonal runs outside it). Ties take diagonal 0-2.
     """
-    P = V[q]
+    P = rows(V, q)
     d02 = lengths(P[:, 0], P[:, 2])
     d13 = lengths(P[:, 1], P[:, 3])
     normal = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])

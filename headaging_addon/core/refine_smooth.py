@@ -112,7 +112,7 @@ def _curve(a, b, a_out, b_out, s):
 def smooth_weights(bis, n, fv, fs):
     """(p, n) CSR: smooth positions of the new vertices of a finished bisection (see the module docstring)."""
     home = bis.P.view("home")
-    local = bis.P.view("local")
+    local = bis.P.view("local").reshape(-1, rb.SUPPORT)  # row 2 i + s: vertex i in its home face s
     p = len(home)
     is_quad = (fs[home + 1] - fs[home]) == 4
     side = np.where(is_quad[:, 0], 0, np.where(is_quad[:, 1], 1, -1))
@@ -130,10 +130,10 @@ def smooth_weights(bis, n, fv, fs):
         f = home[flat, 0]
         at = indptr[flat, None] + np.arange(rb.SUPPORT)
         ids[at] = fv[fs[f, None] + np.minimum(np.arange(rb.SUPPORT), 2)]
-        w[at] = local[flat, 0]
+        w[at] = rb.rows(local, 2 * flat)
     if len(quad_rows):
         f = home[quad_rows, side[quad_rows]]
-        lw = local[quad_rows, side[quad_rows]]
+        lw = rb.rows(local, 2 * quad_rows + side[quad_rows])
         u, v = lw[:, 1] + lw[:, 2], lw[:, 2] + lw[:, 3]
         # the four edge curves of every home quad (once per quad, then per vertex), as directed
         # edges c0->c1, c3->c2, c0->c3, c1->c2 of its corners c0..c3
@@ -142,7 +142,7 @@ def smooth_weights(bis, n, fv, fs):
         ends_q = np.stack([cq[:, [0, 1]], cq[:, [3, 2]], cq[:, [0, 3]], cq[:, [1, 2]]])  # (4, Q, 2)
         out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2))
         which = which.reshape(-1)
-        ends = ends_q[:, which].reshape(-1, 2)
+        ends = np.take(ends_q, which, axis=1).reshape(-1, 2)
         a_out = out_a.reshape(4, -1)[:, which].reshape(-1)
         b_out = out_b.reshape(4, -1)[:, which].reshape(-1)
         params = np.concatenate([u, u, v, v])
@@ -153,7 +153,7 @@ def smooth_weights(bis, n, fv, fs):
         # a quad row: the 4 curves' stencils (curve by curve), then the bilinear term's 4 corners
         qids, qw = np.empty((pq, 20), np.int64), np.empty((pq, 20))
         qids[:, :16].reshape(pq, 4, 4)[:] = cids.reshape(4, pq, 4).transpose(1, 0, 2)
-        qids[:, 16:] = cq[which]
+        qids[:, 16:] = rb.rows(cq, which)
         np.multiply(cw.reshape(4, pq, 4).transpose(1, 0, 2), blend.reshape(4, pq, 1).transpose(1, 0, 2),
                     out=qw[:, :16].reshape(pq, 4, 4))
         np.negative(bilinear, out=qw[:, 16:])
