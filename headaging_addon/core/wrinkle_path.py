@@ -233,17 +233,132 @@ def _resample(P, faces, pinned, spacing):
     return np.concatenate(out_p), np.concatenate(out_f).astype(np.int64), np.array(out_pin)
 
 
-def _project(surface, P, faces, walks=10):
-    """Closest surface points to ``P`` near ``faces``: each pass searches the faces around the
-    current face and moves the face on; up to ``walks`` passes, until the faces settle (the
-    point itself is projected from where it was, so a far move is not clamped to one ring)."""
-    for _ in range(walks):
-        owner, cand = _s.faces_near_faces(surface, faces)
-        Q, f, _ = _s.closest_on_faces(surface, P, owner, cand)
-        if np.array_equal(f, faces):
-            break
-        faces = f
-    return Q, f
+class _Projector:
+    """Closest-point projection near given faces, with the per-face work done once per line.
+
+    It keeps two tables for the faces near the line: a *store* of faces (their fan triangles'
+    corner positions, padded with copies of the last triangle) and, for every face a point may
+    sit on, its *ring*: the faces sharing a vertex with it (the candidates of
+    :func:`.surface.faces_near_faces`, in the same sorted order), as store rows padded with copies
+    of the first candidate, plus its plane (:func:`_face_planes`). A pass then only gathers
+    the triangles of the rings of the points' faces, runs :func:`.surface.closest_on_triangles`
+    on them and keeps the first smallest distance of each point: the same triangles in the same
+    order, the same arithmetic and the same tie-break as :func:`.surface.closest_on_faces`
+    (copies never come before their original), so bit-for-bit the same results, without
+    rebuilding the candidates on every pass. Rings are built for the faces around the graph
+    path and ``prefetch_rings`` rings beyond, and again with rings ahead when a point walks
+    onto a face that has none yet.
+    """
+
+    prefetch_rings = 3
+
+    def __init__(self, surface):
+        self.surface = surface
+        self.store_ids = np.zeros(0, np.int64)  # sorted face ids of the store
+        self.store = np.zeros((0, 1, 9))  # (faces, fan triangles, 9): corners A, B, C
+        self.known = np.zeros(0, np.int64)  # sorted face ids that have a ring
+        self.ring = np.zeros((0, 1), np.int64)  # (known, K) store rows of the ring
+        self.N = np.zeros((0, 3))
+        self.centre = np.zeros((0, 3))
+
+    def _rows_of(self, faces):
+        faces = np.asarray(faces, dtype=np.int64)
+        if len(self.known):
+            pos = np.minimum(np.searchsorted(self.known, faces), len(self.known) - 1)
+            hit = self.known[pos] == faces
+            if hit.all():
+                return pos
+            miss = np.unique(faces[~hit])
+        else:
+            miss = np.unique(faces)
+        self._grow(miss)
+        return np.searchsorted(self.known, faces)
+
+    def _add_to_store(self, faces):
+        surface = self.surface
+        T, owner = _s.fan_triangles(surface, faces)
+        counts = np.bincount(owner, minlength=len(faces))
+        nt = max(self.store.shape[1], int(counts.max()))
+        j = np.arange(nt)[None, :]
+        take = (np.cumsum(counts) - counts)[:, None] + np.minimum(j, counts[:, None] - 1)
+        V = surface.V
+        tri = np.concatenate([V[T[:, 0]], V[T[:, 1]], V[T[:, 2]]], axis=1)[take]
+        store = self.store
+        if nt > store.shape[1]:
+            store = np.concatenate([store, np.repeat(store[:, -1:], nt - store.shape[1], axis=1)], axis=1)
+        ids = np.concatenate([self.store_ids, faces])
+        order = np.argsort(ids, kind="stable")
+        inverse = np.empty_like(order)
+        inverse[order] = np.arange(len(order))
+        self.store_ids, self.store = ids[order], np.concatenate([store, tri])[order]
+        self.ring = inverse[self.ring]
+
+    def _grow(self, miss):
+        surface = self.surface
+        rows = miss
+        for _ in range(self.prefetch_rings):  # grow ahead: the points walk on across the faces
+            rows = np.unique(_s.faces_near_faces(surface, rows)[1])
+        rows = rows[~np.isin(rows, self.known, assume_unique=True)]
+        owner, cand = _s.faces_near_faces(surface, rows)
+        need = np.unique(cand)
+        need = need[~np.isin(need, self.store_ids, assume_unique=True)]
+        if len(need):
+            self._add_to_store(need)
+        srow = np.searchsorted(self.store_ids, cand)
+        counts = np.bincount(owner, minlength=len(rows))
+        K = max(self.ring.shape[1], int(counts.max()))
+        j = np.arange(K)[None, :]
+        starts = np.cumsum(counts) - counts
+        add = srow[starts[:, None] + np.where(j < counts[:, None], j, 0)]
+        ring = self.ring
+        if K > ring.shape[1]:
+            ring = np.concatenate([ring, np.repeat(ring[:, :1], K - ring.shape[1], axis=1)], axis=1)
+        N, centre = _face_planes(surface, rows)
+        allf = np.concatenate([self.known, rows])
+        order = np.argsort(allf, kind="stable")
+        self.known = allf[order]
+        self.ring = np.concatenate([ring, add])[order]
+        self.N = np.concatenate([self.N, N])[order]
+        self.centre = np.concatenate([self.centre, centre])[order]
+
+    def planes(self, faces):
+        """``(N, centre)`` of :func:`_face_planes` for ``faces``."""
+        r = self._rows_of(faces)
+        return self.N[r], self.centre[r]
+
+    def closest(self, P, faces):
+        """One pass: ``(Q, face)``, the closest point to ``P[i]`` on the faces around ``faces[i]``."""
+        r = self._rows_of(faces)  # first: it may grow the tables
+        S = self.ring[r]  # (p, K) store rows
+        K, nt = S.shape[1], self.store.shape[1]
+        X = self.store[S].reshape(-1, 9)
+        Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), X[:, 0:3], X[:, 3:6], X[:, 6:9])
+        best = np.argmin(d.reshape(-1, K * nt), axis=1)
+        i = np.arange(len(P))
+        return Q[i * (K * nt) + best], self.store_ids[S[i, best // nt]]
+
+    def project(self, P, faces, walks=10):
+        """Closest surface points to ``P`` near ``faces``: each pass searches the faces around the
+        current face and moves the face on; up to ``walks`` passes, until the faces settle (the
+        point itself is projected from where it was, so a far move is not clamped to one ring).
+        A point whose face did not change has settled (another pass would repeat it), so later
+        passes only take the points still moving."""
+        Q, f = self.closest(P, faces)
+        moving = np.flatnonzero(f != faces)
+        for _ in range(walks - 1):
+            if not len(moving):
+                break
+            q, g = self.closest(P[moving], f[moving])
+            Q[moving] = q
+            changed = g != f[moving]
+            f[moving] = g
+            moving = moving[changed]
+        return Q, f
+
+
+def _project(surface, P, faces, walks=10, projector=None):
+    """Closest surface points to ``P`` near ``faces`` (:meth:`_Projector.project`)."""
+    return (projector or _Projector(surface)).project(P, np.asarray(faces, dtype=np.int64), walks)
 
 
 def _face_planes(surface, faces):
@@ -259,7 +374,8 @@ def _face_planes(surface, faces):
     return N, centre
 
 
-def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.5, exact_every=6):
+def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.5, exact_every=6, *,
+                      projector=None):
     """Coarse-to-fine curve shortening on the surface with ``pinned`` points fixed.
 
     Levels: the line is resampled at 1/4, 1/8, ... of its shortest stretch between pinned
@@ -270,6 +386,7 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
     so points move across the surface and never jump to another part of it). The coarse levels remove the bends of the graph path
     as a whole, the fine ones the zig-zag of its steps.
     """
+    proj = projector or _Projector(surface)
     pinned = np.asarray(pinned, dtype=bool)
     pins = np.flatnonzero(pinned)
     stretch = min(np.linalg.norm(np.diff(P[a : b + 1], axis=0), axis=1).sum() for a, b in zip(pins[:-1], pins[1:]))
@@ -283,22 +400,22 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
         free = ~pinned
         if not free.any():
             continue
-        P[free], faces[free] = _project(surface, P[free], faces[free])
-        N, C = _face_planes(surface, faces)
+        P[free], faces[free] = proj.project(P[free], faces[free])
+        N, C = proj.planes(faces)
         idx = np.flatnonzero(free)
         for it in range(1, iterations + 1):
             P[idx] += step * (0.5 * (P[idx - 1] + P[idx + 1]) - P[idx])
             if it % exact_every == 0 or it == iterations:
-                P[idx], f = _project(surface, P[idx], faces[idx])
+                P[idx], f = proj.project(P[idx], faces[idx])
                 if not np.array_equal(f, faces[idx]):
                     faces[idx] = f
-                    N, C = _face_planes(surface, faces)
+                    N, C = proj.planes(faces)
             else:
                 P[idx] -= np.einsum("ij,ij->i", P[idx] - C[idx], N[idx])[:, None] * N[idx]
     return P, faces, np.flatnonzero(pinned)
 
 
-def round_controls(surface, P, faces, controls, projections=20):
+def round_controls(surface, P, faces, controls, projections=20, *, projector=None):
     """Make the line C1 through its interior control points (Hermite blend on the surface).
 
     After shortening, the stretches between control points are near-geodesic and meet at a
@@ -324,7 +441,7 @@ def round_controls(surface, P, faces, controls, projections=20):
         h1, h2 = sp * (1 - sp) ** 2, -(sp**2) * (1 - sp)
         P[a + 1 : b] += L * (h1[:, None] * (want[j] - start[j]) + h2[:, None] * (want[j + 1] - end[j]))
         moved[a + 1 : b] = True
-    P[moved], faces[moved] = _project(surface, P[moved], faces[moved], walks=projections)
+    P[moved], faces[moved] = _project(surface, P[moved], faces[moved], walks=projections, projector=projector)
     return P, faces
 
 
@@ -359,6 +476,8 @@ def wrinkle_path(surface, points=None, vertices=None, *, tolerance=None, spacing
         steps = steps[steps > 1e-6 * surface.edge_length]
         spacing = float(np.median(steps)) if len(steps) else surface.edge_length
     spacing = max(float(spacing), 0.05 * surface.edge_length)
-    P, faces, controls = smooth_on_surface(surface, G.copy(), Gf, pinned, spacing, iterations)
-    P, faces = round_controls(surface, P, faces, controls)
+    proj = _Projector(surface)
+    proj.planes(Gf)  # one table for the faces around the graph path (grows when points walk off it)
+    P, faces, controls = smooth_on_surface(surface, G.copy(), Gf, pinned, spacing, iterations, projector=proj)
+    P, faces = round_controls(surface, P, faces, controls, projector=proj)
     return WrinklePath(points=P, faces=faces, controls=controls, graph_points=G, visited=visited)
