@@ -355,12 +355,18 @@ def _sparse_targets(max_edge, n):
 
 def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     """Turn a finished :class:`refine_bisect.Bisection` into a :class:`RefinementPlan`."""
-    final_tris = np.bincount(np.searchsorted(np.sort(bis.faces), bis.T.view("src")), minlength=len(bis.faces))
-    order = np.argsort(bis.faces)
-    changed = final_tris > bis.init_tris[order]
-    removed = np.sort(bis.faces)[changed]
-    rows = np.flatnonzero(np.isin(bis.T.view("src"), removed))
-    rows = rows[np.argsort(bis.T.view("src")[rows], kind="stable")]
+    order = np.argsort(bis.faces)  # the activated faces are distinct
+    faces = bis.faces[order]
+    at = np.searchsorted(faces, bis.T.view("src"))  # each triangle's face, as its place in ``faces``
+    changed = np.bincount(at, minlength=len(faces)) > bis.init_tris[order]
+    removed = faces[changed]
+    rows = np.flatnonzero(changed[at])
+    # the added triangles grouped by source face, in creation order within a face (a stable sort;
+    # narrow keys let numpy use its radix sort)
+    key = at[rows]
+    if len(faces) < 2**15:
+        key = key.astype(np.int16)
+    rows = rows[np.argsort(key, kind="stable")]
     tri, source = rb.rows(bis.T.view("v"), rows), bis.T.view("src")[rows]
     W = refine_smooth.smooth_weights(bis, n, fv, fs) if smooth else _weights(bis, n, fv, fs)
     corner_w = _corner_weights(bis, tri, source, fv, fs)

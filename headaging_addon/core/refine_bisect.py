@@ -136,24 +136,32 @@ class Neighbourhood:
 
 
 class Columns:
-    """Growable columns of equal length (amortised O(1) appends); ``size`` rows are in use."""
+    """Growable columns of equal length (amortised O(1) appends); ``size`` rows are in use.
 
-    def __init__(self, **spec):  # name -> (row shape, dtype)
-        self._spec = spec
+    A column given a default (``name=(row shape, dtype, default)``) holds it in every row not yet
+    in use, so :meth:`append` may leave it out. Rows past ``size`` are never written otherwise.
+    """
+
+    def __init__(self, **spec):  # name -> (row shape, dtype) or (row shape, dtype, default)
+        self._spec = {name: (s[0], s[1], s[2] if len(s) > 2 else None) for name, s in spec.items()}
         self.size = 0
-        for name, (shape, dtype) in spec.items():
-            setattr(self, name, np.empty((4096,) + shape, dtype))
+        for name, (shape, dtype, default) in self._spec.items():
+            setattr(self, name, self._blank((4096,) + shape, dtype, default))
+
+    @staticmethod
+    def _blank(shape, dtype, default):
+        return np.empty(shape, dtype) if default is None else np.full(shape, default, dtype)
 
     def append(self, **values):
-        """Append rows given for every column; returns their indices."""
+        """Append rows (values for every column without a default); returns their indices."""
         k = len(next(iter(values.values())))
         need = self.size + k
         cap = len(getattr(self, next(iter(self._spec))))
         if need > cap:
             cap = max(need, 4 * cap)  # few regrowths: each copies every column
-            for name in self._spec:
+            for name, (_, _, default) in self._spec.items():
                 old = getattr(self, name)
-                grown = np.empty((cap,) + old.shape[1:], old.dtype)
+                grown = self._blank((cap,) + old.shape[1:], old.dtype, default)
                 grown[: self.size] = old[: self.size]
                 setattr(self, name, grown)
         for name, value in values.items():
@@ -189,8 +197,9 @@ class Bisection:
         self.max_new = int(max_new_verts)
         i64 = np.int64
         self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64))
-        self.E = Columns(v=((2,), i64), tri=((2,), i64), len=((), float), tgt=((), float), key=((), i64),
-                         alive=((), bool), base=((), bool), checked=((), bool), marked=((), bool))
+        self.E = Columns(v=((2,), i64), tri=((2,), i64, -1), len=((), float), tgt=((), float), key=((), i64),
+                         alive=((), bool, True), base=((), bool), checked=((), bool, False),
+                         marked=((), bool, False))
         self.P = Columns(pos=((3,), float), tgt=((), float), parents=((2,), i64), home=((2,), i64),
                          local=((2, SUPPORT), float))
         self.batches = []
@@ -269,8 +278,8 @@ class Bisection:
             length = lengths(self.pos(lo), self.pos(hi))
         if target is None:
             target = np.minimum(self.tgt_of(lo), self.tgt_of(hi))
-        return self.E.append(v=np.stack([lo, hi], axis=1), tri=-1, len=length, tgt=target,
-                             key=(lo << _SHIFT) | hi, alive=True, base=base, checked=False, marked=False)
+        return self.E.append(v=np.stack([lo, hi], axis=1), len=length, tgt=target, key=(lo << _SHIFT) | hi,
+                             base=base)  # tri -1, alive, not checked nor marked: the defaults
 
     def _attach(self, edges, tris):
         """Record that triangles ``tris`` use ``edges`` (pairs in a deterministic order)."""

@@ -27,15 +27,16 @@ from scipy import sparse
 from . import refine_bisect as rb
 
 
-def _outer_neighbours(nbh, fv, fs, edges):
+def _outer_neighbours(nbh, fv, fs, edges, verts=None):
     """For directed edges ``(a, b)`` (e, 2): ``a'`` beyond ``a`` and ``b'`` beyond ``b`` (-1: none).
 
     ``a'`` is only defined at a regular vertex ``a``: four corners, all in quads, whose eight
     (next, previous) corner neighbours are four distinct vertices seen twice each (the ring
     around ``a``); ``a'`` is the ring vertex sharing no quad corner pair with ``b``. Vectorised
-    over the vertices: (g, 4) tables of each regular vertex's corner pairs.
+    over the vertices: (g, 4) tables of each regular vertex's corner pairs. ``verts``: optional, the
+    sorted distinct vertices of ``edges`` when the caller knows them.
     """
-    verts = np.unique(edges)
+    verts = np.unique(edges) if verts is None else verts
     start, count, corners, face = _corners_of(nbh, fv, fs, verts)
     four = np.flatnonzero(count == 4)
     at = start[four, None] + np.arange(4)
@@ -68,6 +69,15 @@ def _outer_neighbours(nbh, fv, fs, edges):
         return np.where(hit, across[pos] if len(keys) else -1, -1)
 
     return lookup(edges[:, 0], edges[:, 1]), lookup(edges[:, 1], edges[:, 0])
+
+
+def _distinct(values, sorted_pool):
+    """``np.unique(values, return_inverse=True)`` for values drawn from the sorted distinct ``sorted_pool``
+    (no sort of ``values``)."""
+    at = np.searchsorted(sorted_pool, values)
+    present = np.zeros(len(sorted_pool), bool)
+    present[at] = True
+    return sorted_pool[present], (np.cumsum(present) - 1)[at]
 
 
 def _corners_of(nbh, fv, fs, verts):
@@ -137,26 +147,21 @@ def smooth_weights(bis, n, fv, fs):
         u, v = lw[:, 1] + lw[:, 2], lw[:, 2] + lw[:, 3]
         # the four edge curves of every home quad (once per quad, then per vertex), as directed
         # edges c0->c1, c3->c2, c0->c3, c1->c2 of its corners c0..c3
-        quads, which = np.unique(f, return_inverse=True)
+        quads, which = _distinct(f, np.sort(bis.faces))  # as np.unique(f, return_inverse=True)
         cq = fv[fs[quads, None] + np.arange(4)]
-        ends_q = np.stack([cq[:, [0, 1]], cq[:, [3, 2]], cq[:, [0, 3]], cq[:, [1, 2]]])  # (4, Q, 2)
-        out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2))
-        which = which.reshape(-1)
-        ends = np.take(ends_q, which, axis=1).reshape(-1, 2)
-        a_out = out_a.reshape(4, -1)[:, which].reshape(-1)
-        b_out = out_b.reshape(4, -1)[:, which].reshape(-1)
-        params = np.concatenate([u, u, v, v])
-        blend = np.concatenate([1 - v, v, 1 - u, u])
-        cids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)  # (4 pq, 4), curve by curve
+        ends_q = cq[:, [0, 1, 3, 2, 0, 3, 1, 2]].reshape(-1, 4, 2)  # (Q, 4 curves, 2)
+        out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2), np.unique(cq))
+        ends = rb.rows(ends_q, which).reshape(-1, 2)  # (4 pq, 2): vertex by vertex, then curve by curve
+        a_out = rb.rows(out_a.reshape(-1, 4), which).reshape(-1)
+        b_out = rb.rows(out_b.reshape(-1, 4), which).reshape(-1)
+        params = np.stack([u, u, v, v], axis=1).reshape(-1)
+        blend = np.stack([1 - v, v, 1 - u, u], axis=1).reshape(-1, 1)
+        cids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)  # (4 pq, 4)
         pq = len(quad_rows)
         bilinear = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
         # a quad row: the 4 curves' stencils (curve by curve), then the bilinear term's 4 corners
-        qids, qw = np.empty((pq, 20), np.int64), np.empty((pq, 20))
-        qids[:, :16].reshape(pq, 4, 4)[:] = cids.reshape(4, pq, 4).transpose(1, 0, 2)
-        qids[:, 16:] = rb.rows(cq, which)
-        np.multiply(cw.reshape(4, pq, 4).transpose(1, 0, 2), blend.reshape(4, pq, 1).transpose(1, 0, 2),
-                    out=qw[:, :16].reshape(pq, 4, 4))
-        np.negative(bilinear, out=qw[:, 16:])
+        qids = np.concatenate([cids.reshape(pq, 16), rb.rows(cq, which)], axis=1)
+        qw = np.concatenate([(cw * blend).reshape(pq, 16), -bilinear], axis=1)
         if len(flat):
             at = indptr[quad_rows, None] + np.arange(20)
             ids[at], w[at] = qids, qw
