@@ -148,6 +148,12 @@ def _vertex_normals(V, fv, fs, vf_indptr, vf_faces):
     return N
 
 
+def row_norms(x):
+    """Euclidean norm of every row of ``x`` (m, d): the same sum as ``np.linalg.norm(x, axis=1)``
+    (so the same bits) without its per-call checks, which dominate on the short arrays here."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def gather(indptr, indices, rows):
     """Concatenate CSR rows: returns ``(owner, item)`` with ``owner`` the position in ``rows``."""
     rows = np.asarray(rows, dtype=np.int64)
@@ -258,8 +264,8 @@ def local_graph_edges(surface, region):
     lo, hi = np.minimum(a, b), np.maximum(a, b)
     key = np.unique(lo * r + hi)
     lo, hi = key // r, key % r
-    P = surface.V[region]
-    w = np.linalg.norm(P[hi] - P[lo], axis=1)
+    P = np.take(surface.V, region, axis=0)  # np.take: numpy 1.26 row fancy indexing is slower
+    w = row_norms(np.take(P, hi, axis=0) - np.take(P, lo, axis=0))
     return lo, hi, np.maximum(w, 1e-300)  # csgraph treats explicit zeros as missing edges
 
 
@@ -315,7 +321,7 @@ def closest_on_triangles(P, A, B, C):
     bad = ~np.isfinite(u + v + w)
     u, v, w = np.where(bad, 1.0, u), np.where(bad, 0.0, v), np.where(bad, 0.0, w)
     Q = u[:, None] * A + v[:, None] * B + w[:, None] * C
-    return Q, np.linalg.norm(P - Q, axis=1)
+    return Q, row_norms(P - Q)
 
 
 def closest_on_faces(surface, P, owner, faces):
@@ -327,7 +333,7 @@ def closest_on_faces(surface, P, owner, faces):
     T, tri_owner = fan_triangles(surface, faces)
     pt = owner[tri_owner]
     V = surface.V
-    Q, d = closest_on_triangles(P[pt], V[T[:, 0]], V[T[:, 1]], V[T[:, 2]])
+    Q, d = closest_on_triangles(np.take(P, pt, axis=0), *(np.take(V, T[:, i], axis=0) for i in range(3)))
     order = np.lexsort((d, pt))
     first = order[np.r_[True, pt[order][1:] != pt[order][:-1]]]
     if len(first) != len(P):

@@ -170,7 +170,7 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
             surface,
             0.5 * (a + b),
             0.5 * bound,
-            lambda nb: np.linalg.norm(V[nb] - a, axis=1) + np.linalg.norm(V[nb] - b, axis=1) <= bound,
+            lambda nb: _near_both(np.take(V, nb, axis=0), a, b, bound),
         )
         region = np.union1d(region, np.concatenate([va, vb]))
         visited += seen
@@ -185,7 +185,7 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
         src, dst = r, r + 1
         rows = np.concatenate([np.full(len(va), src), lb[keep_b]])
         cols = np.concatenate([la, np.full(int(keep_b.sum()), dst)])
-        w = np.concatenate([np.linalg.norm(V[va] - a, axis=1), np.linalg.norm(V[vb[keep_b]] - b, axis=1)])
+        w = np.concatenate([_s.row_norms(V[va] - a), _s.row_norms(V[vb[keep_b]] - b)])
         w = np.maximum(w, 1e-300)
         full = sparse.csr_matrix(
             (np.concatenate([gw, gw, w]), (np.concatenate([lo, hi, rows]), np.concatenate([hi, lo, cols]))),
@@ -214,13 +214,18 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
     )
 
 
+def _near_both(X, a, b, bound):
+    """``|x - a| + |x - b| <= bound`` for the rows of ``X``: the path search's ellipsoid."""
+    return _s.row_norms(X - a) + _s.row_norms(X - b) <= bound
+
+
 def _resample(P, faces, pinned, spacing):
     """Uniform arc-length resampling of each stretch between pinned points (kept exactly)."""
     out_p, out_f, out_pin = [P[:1]], [faces[:1]], [True]
     pins = np.flatnonzero(pinned)
     for s, e in zip(pins[:-1], pins[1:]):
         seg = P[s : e + 1]
-        step = np.linalg.norm(np.diff(seg, axis=0), axis=1)
+        step = _s.row_norms(np.diff(seg, axis=0))
         cum = np.concatenate([[0.0], np.cumsum(step)])
         n = max(1, int(np.ceil(cum[-1] / spacing - 1e-9)))
         t = np.linspace(0.0, cum[-1], n + 1)[1:-1]
@@ -282,7 +287,7 @@ class _Projector:
         j = np.arange(nt)[None, :]
         take = (np.cumsum(counts) - counts)[:, None] + np.minimum(j, counts[:, None] - 1)
         V = surface.V
-        tri = np.concatenate([V[T[:, 0]], V[T[:, 1]], V[T[:, 2]]], axis=1)[take]
+        tri = np.take(np.concatenate([np.take(V, T[:, i], axis=0) for i in range(3)], axis=1), take, axis=0)
         store = self.store
         if nt > store.shape[1]:
             store = np.concatenate([store, np.repeat(store[:, -1:], nt - store.shape[1], axis=1)], axis=1)
@@ -297,7 +302,7 @@ class _Projector:
         surface = self.surface
         rows = miss
         for _ in range(self.prefetch_rings):  # grow ahead: the points walk on across the faces
-            rows = np.unique(_s.faces_near_faces(surface, rows)[1])
+            rows = _s.faces_around(surface, np.unique(_s.face_corners(surface, rows)[1]))
         rows = rows[~np.isin(rows, self.known, assume_unique=True)]
         owner, cand = _s.faces_near_faces(surface, rows)
         need = np.unique(cand)
@@ -324,18 +329,18 @@ class _Projector:
     def planes(self, faces):
         """``(N, centre)`` of :func:`_face_planes` for ``faces``."""
         r = self._rows_of(faces)
-        return self.N[r], self.centre[r]
+        return np.take(self.N, r, axis=0), np.take(self.centre, r, axis=0)
 
     def closest(self, P, faces):
         """One pass: ``(Q, face)``, the closest point to ``P[i]`` on the faces around ``faces[i]``."""
         r = self._rows_of(faces)  # first: it may grow the tables
-        S = self.ring[r]  # (p, K) store rows
+        S = np.take(self.ring, r, axis=0)  # (p, K) store rows
         K, nt = S.shape[1], self.store.shape[1]
-        X = self.store[S].reshape(-1, 9)
+        X = np.take(self.store, S.ravel(), axis=0).reshape(-1, 9)
         Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), X[:, 0:3], X[:, 3:6], X[:, 6:9])
         best = np.argmin(d.reshape(-1, K * nt), axis=1)
         i = np.arange(len(P))
-        return Q[i * (K * nt) + best], self.store_ids[S[i, best // nt]]
+        return np.take(Q, i * (K * nt) + best, axis=0), self.store_ids[S[i, best // nt]]
 
     def project(self, P, faces, walks=10):
         """Closest surface points to ``P`` near ``faces``: each pass searches the faces around the
@@ -389,7 +394,7 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
     proj = projector or _Projector(surface)
     pinned = np.asarray(pinned, dtype=bool)
     pins = np.flatnonzero(pinned)
-    stretch = min(np.linalg.norm(np.diff(P[a : b + 1], axis=0), axis=1).sum() for a, b in zip(pins[:-1], pins[1:]))
+    stretch = min(_s.row_norms(np.diff(P[a : b + 1], axis=0)).sum() for a, b in zip(pins[:-1], pins[1:]))
     levels, s = [], stretch / 4.0
     while s > spacing:
         levels.append(s)
@@ -403,15 +408,23 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
         P[free], faces[free] = proj.project(P[free], faces[free])
         N, C = proj.planes(faces)
         idx = np.flatnonzero(free)
+        # the steps run on the slice of interior points (views, no gathers) and give the
+        # pinned interior points back after each step: the same arithmetic for every free point
+        held = np.flatnonzero(pinned[1:-1])
+        keep = P[1:-1][held].copy()
+        inner = P[1:-1]
         for it in range(1, iterations + 1):
-            P[idx] += step * (0.5 * (P[idx - 1] + P[idx + 1]) - P[idx])
+            inner += step * (0.5 * (P[:-2] + P[2:]) - inner)
+            inner[held] = keep
             if it % exact_every == 0 or it == iterations:
                 P[idx], f = proj.project(P[idx], faces[idx])
                 if not np.array_equal(f, faces[idx]):
                     faces[idx] = f
                     N, C = proj.planes(faces)
             else:
-                P[idx] -= np.einsum("ij,ij->i", P[idx] - C[idx], N[idx])[:, None] * N[idx]
+                Ni = N[1:-1]
+                inner -= np.einsum("ij,ij->i", inner - C[1:-1], Ni)[:, None] * Ni
+                inner[held] = keep
     return P, faces, np.flatnonzero(pinned)
 
 
@@ -435,7 +448,7 @@ def round_controls(surface, P, faces, controls, projections=20, *, projector=Non
     moved = np.zeros(len(P), bool)
     for j, (a, b) in enumerate(zip(controls[:-1], controls[1:])):
         seg = P[a : b + 1]
-        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(seg, axis=0), axis=1))])
+        cum = np.concatenate([[0.0], np.cumsum(_s.row_norms(np.diff(seg, axis=0)))])
         L = cum[-1]
         sp = cum[1:-1] / L
         h1, h2 = sp * (1 - sp) ** 2, -(sp**2) * (1 - sp)
@@ -472,7 +485,7 @@ def wrinkle_path(surface, points=None, vertices=None, *, tolerance=None, spacing
     if spacing is None:
         # the graph path repeats a point where a control point sits on a vertex: ignore
         # those zero steps, or the median (and the number of smoothing samples) collapses
-        steps = np.linalg.norm(np.diff(G, axis=0), axis=1)
+        steps = _s.row_norms(np.diff(G, axis=0))
         steps = steps[steps > 1e-6 * surface.edge_length]
         spacing = float(np.median(steps)) if len(steps) else surface.edge_length
     spacing = max(float(spacing), 0.05 * surface.edge_length)
