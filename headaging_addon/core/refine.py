@@ -66,7 +66,10 @@ Cost: the work grows with the refined region, not the mesh. Pass ``topology=prep
 as a pair ``(vertices, targets)`` to make a plan cost independent of the mesh size (with an (n,)
 ``max_edge`` array, two vectorised passes over it remain); without ``topology`` each plan does a
 few vectorised O(corners) scans and hashes the face arrays. Measured (bench_wrinkle, 1M-vertex
-grid, 5 077 new vertices, smooth placement, loaded 2-core machine): about 21 ms a plan.
+grid, 5 077 new vertices in 4 rounds, smooth placement, loaded 2-core machine): about 13 ms CPU a
+plan. The arrays are a few thousand rows long, so the cost is mostly the number of numpy calls and
+their kind: 2-D row gathers go through ``np.take`` (:func:`.refine_bisect.rows`, 3-4x faster than
+fancy indexing in numpy 1.26), broadcast ``np.where`` and per-round sorts are avoided.
 """
 
 from __future__ import annotations
@@ -385,7 +388,7 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
         "bisections": int(len(pa)), "vertices_added": int(len(pa)),
         "faces_removed": int(len(removed)), "faces_added": int(len(tri)),
         "placement": "smooth" if smooth else "flat",
-        "region_faces": int(len(bis.region)), "ring_faces": int(len(np.setdiff1d(removed, bis.region))),
+        "region_faces": int(len(bis.region)), "ring_faces": _count_not_in(removed, bis.region),
         "min_angle_before_deg": float(before), "min_angle_initial_deg": initial,
         "angle_bound_deg": 0.5 * initial, "min_angle_after_deg": float(angles.min()),
         "worst_face": int(source[np.argmin(angles)]),
@@ -393,6 +396,14 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     }
     return RefinementPlan(n, len(fs) - 1, fingerprint, W, removed, tri.reshape(-1),
                           np.arange(0, 3 * len(tri) + 1, 3, dtype=np.int64), source, corner_w, stats)
+
+
+def _count_not_in(a, b):
+    """How many of the sorted distinct ``a`` are not in the sorted distinct ``b``."""
+    if not len(b):
+        return int(len(a))
+    at = np.minimum(np.searchsorted(b, a), len(b) - 1)
+    return int(np.count_nonzero(b[at] != a))
 
 
 def _min_corner_angle(V, fv, fs, faces):

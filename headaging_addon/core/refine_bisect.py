@@ -18,6 +18,8 @@ from .errors import HeadagingError, MeshError
 _SHIFT = np.int64(32)
 _LOW = np.int64((1 << 32) - 1)
 MAX_ROUNDS = 100_000
+_STEP1 = np.array([1, 1, -2])  # slot (i + 1) % 3 minus slot i
+_STEP2 = np.array([2, -1, -1])  # slot (i + 2) % 3 minus slot i
 SUPPORT = 4  # corners of the largest face refined (quads)
 
 
@@ -26,6 +28,15 @@ def ranges(lo, counts):
     counts = np.asarray(counts, dtype=np.int64)
     offset = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
     return np.repeat(np.asarray(lo, dtype=np.int64), counts) + offset
+
+
+def not_in_sorted(a, b):
+    """The entries of ``a`` not in the sorted array ``b``, in their order (for a distinct ``a``:
+    ``np.setdiff1d(a, b, assume_unique=True)``, without its sort)."""
+    if not len(b) or not len(a):
+        return a
+    at = np.minimum(np.searchsorted(b, a), len(b) - 1)
+    return a[b[at] != a]
 
 
 def edge_keys(a, b):
@@ -109,7 +120,7 @@ class Neighbourhood:
 
     def cover(self, verts):
         """Make every face around the distinct vertices ``verts`` known."""
-        verts = np.setdiff1d(verts, self.covered, assume_unique=True)  # callers pass distinct vertices
+        verts = not_in_sorted(verts, self.covered)  # callers pass distinct vertices
         if not len(verts):
             return
         self.covered = np.sort(np.concatenate([self.covered, verts]))  # disjoint: the union
@@ -118,10 +129,10 @@ class Neighbourhood:
             faces = self.vc_faces[ranges(lo, self.vc_indptr[verts + 1] - lo)]
         else:
             faces = np.searchsorted(self.fs, self._corners_around(verts), side="right") - 1
-        faces = np.setdiff1d(faces, self.known)
+        faces = not_in_sorted(np.unique(faces), self.known)
         if not len(faces):
             return
-        self.known = np.union1d(self.known, faces)
+        self.known = np.sort(np.concatenate([self.known, faces]))  # disjoint: the union
         corners, nxt, owner = face_corners(self.fs, faces)
         keys = np.concatenate([self.edge_key, edge_keys(self.fv[corners], self.fv[nxt])])
         fids = np.concatenate([self.edge_face, faces[owner]])
@@ -449,7 +460,8 @@ class Bisection:
         k = len(terminal)
         ends = self.local_weights(np.concatenate([lo, hi, lo, hi]),
                                   np.concatenate([home[:, 0], home[:, 0], home[:, 1], home[:, 1]]))
-        local = np.stack([0.5 * (ends[:k] + ends[k:2 * k]), 0.5 * (ends[2 * k:3 * k] + ends[3 * k:])], axis=1)
+        ends = ends.reshape(2, 2, k, SUPPORT)  # (home side, end, edge, slot)
+        local = (0.5 * (ends[:, 0] + ends[:, 1])).transpose(1, 0, 2)  # (edge, home side, slot)
         t_lo, t_hi = self.tgt_of(lo), self.tgt_of(hi)
         mid_pos = 0.5 * (self.pos(lo) + self.pos(hi))
         mid_of = n + self.P.append(pos=mid_pos, tgt=np.maximum(t_lo, t_hi),
@@ -462,14 +474,14 @@ class Bisection:
         half_lo, half_hi = halves[: len(terminal)], halves[len(terminal):]
         # one (edge, triangle) pair per triangle bisected, in edge order then edge slot order
         pair_tri = et.reshape(-1)
-        keep = pair_tri >= 0
-        t, j = pair_tri[keep], np.repeat(np.arange(len(terminal)), 2)[keep]
-        slot = np.tile([0, 1], len(terminal))[keep]  # the halves keep the slot layout of their edge
+        keep = np.flatnonzero(pair_tri >= 0)
+        t, j = pair_tri[keep], keep >> 1
+        slot = keep & 1  # the halves keep the slot layout of their edge
         i = T.best[t]
         # slots i, i+1, i+2 (mod 3) of each triangle through the flat (3 cap,) views
         s0 = 3 * t + i
-        s1 = 3 * t + (i + 1) % 3
-        s2 = 3 * t + (i + 2) % 3
+        s1 = s0 + _STEP1[i]
+        s2 = s0 + _STEP2[i]
         tv, te = T.v.reshape(-1), T.e.reshape(-1)
         vi, vj, opp = tv[s0], tv[s1], tv[s2]
         e_next, e_prev = te[s1], te[s2]
