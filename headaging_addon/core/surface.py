@@ -154,6 +154,14 @@ def row_norms(x):
     return np.sqrt(np.add.reduce(x * x, axis=1))
 
 
+def unique_ints(keys, bound):
+    """``np.unique`` of non-negative int64 ``keys`` below ``bound``, sorted in int32 when they fit
+    (a quarter faster on the few thousand keys of a wrinkle's neighbourhood); int64 result."""
+    if bound <= np.iinfo(np.int32).max:
+        return np.unique(keys.astype(np.int32)).astype(np.int64)
+    return np.unique(keys)
+
+
 def gather(indptr, indices, rows):
     """Concatenate CSR rows: returns ``(owner, item)`` with ``owner`` the position in ``rows``."""
     rows = np.asarray(rows, dtype=np.int64)
@@ -167,7 +175,7 @@ def gather(indptr, indices, rows):
 def faces_around(surface, verts):
     """Unique faces using any of ``verts`` (sorted int64)."""
     _, faces = gather(surface.vf_indptr, surface.vf_faces, verts)
-    return np.unique(faces)
+    return unique_ints(faces, len(surface.face_starts))
 
 
 def face_corner_ids(surface, faces):
@@ -262,7 +270,7 @@ def local_graph_edges(surface, region):
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     a, b = np.concatenate(rows), np.concatenate(cols)
     lo, hi = np.minimum(a, b), np.maximum(a, b)
-    key = np.unique(lo * r + hi)
+    key = unique_ints(lo * r + hi, r * r)
     lo, hi = key // r, key % r
     P = np.take(surface.V, region, axis=0)  # np.take: numpy 1.26 row fancy indexing is slower
     w = row_norms(np.take(P, hi, axis=0) - np.take(P, lo, axis=0))
@@ -349,8 +357,8 @@ def faces_near_faces(surface, faces):
     fowner, cv = face_corners(surface, faces)
     vowner, cand = gather(surface.vf_indptr, surface.vf_faces, cv)
     owner = fowner[vowner]
-    key = np.unique(owner * (len(surface.face_starts)) + cand)
     m = len(surface.face_starts)
+    key = unique_ints(owner * m + cand, len(faces) * m)
     return key // m, key % m
 
 

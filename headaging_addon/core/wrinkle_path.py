@@ -28,7 +28,9 @@ Design (Skorkovská et al. 2017 only say "the user picks the endpoints"; the res
    across faces but never jumps to another part of the surface). This is a discrete
    curve-shortening flow: the coarse levels straighten the graph path's overall bends, the
    fine ones its zig-zag, and a path between two control points tends to the surface
-   geodesic that the graph path approximated.
+   geodesic that the graph path approximated. The projections use tables built once per
+   line for the faces around the graph path (:class:`_Projector`); they give bit for bit
+   what a fresh search around each point's face gives, in less time.
 4. **Through interior control points** the stretches would meet at a corner; a Hermite blend
    (:func:`round_controls`) bends each stretch so the line passes every control point with
    one tangent (the mean of the incoming and outgoing directions): C1 along its whole length.

@@ -121,3 +121,14 @@ def test_wrinkle_path_is_bit_for_bit_the_direct_one(which, monkeypatch, request)
     np.testing.assert_array_equal(fast.points, direct.points)
     np.testing.assert_array_equal(fast.faces, direct.faces)
     np.testing.assert_array_equal(fast.controls, direct.controls)
+
+
+def test_unique_ints_in_both_widths():
+    from headaging_addon.core.surface import unique_ints
+
+    keys = np.array([7, 3, 7, 0, 2**40, 3], dtype=np.int64)
+    np.testing.assert_array_equal(unique_ints(keys, 2**41), [0, 3, 7, 2**40])
+    small = keys[keys < 100]
+    out = unique_ints(small, 100)
+    assert out.dtype == np.int64
+    np.testing.assert_array_equal(out, [0, 3, 7])
