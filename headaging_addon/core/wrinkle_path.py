@@ -350,6 +350,8 @@ class _Projector:
         point itself is projected from where it was, so a far move is not clamped to one ring).
         A point whose face did not change has settled (another pass would repeat it), so later
         passes only take the points still moving."""
+        if not len(P):
+            return np.array(P, dtype=np.float64).reshape(0, 3), np.asarray(faces, dtype=np.int64).copy()
         Q, f = self.closest(P, faces)
         moving = np.flatnonzero(f != faces)
         for _ in range(walks - 1):
