@@ -88,8 +88,9 @@ def norm(u):
 
 def polygon_angles(P):
     """Interior corner angles in degrees of polygons with one corner count, ``P`` (m, s, 3) -> (m, s)."""
-    u = np.roll(P, -1, axis=1) - P
-    w = np.roll(P, 1, axis=1) - P
+    s = P.shape[1]
+    u = np.take(P, (np.arange(s) + 1) % s, axis=1) - P  # to the next corner (np.roll is slower)
+    w = np.take(P, (np.arange(s) - 1) % s, axis=1) - P
     dot = u[..., 0] * w[..., 0] + u[..., 1] * w[..., 1] + u[..., 2] * w[..., 2]
     return np.degrees(np.arctan2(norm(cross(u, w)), dot))
 
@@ -356,7 +357,7 @@ class Bisection:
         tri[first[quad]], tri[first[quad] + 1] = _split_quads(self.V, fv[st[quad, None] + np.arange(4)])
         src = np.repeat(faces, ntri)
         P = rows(self.V, tri)
-        edge = lengths(P, np.roll(P, -1, axis=1)).max(axis=1)
+        edge = lengths(P, np.take(P, [1, 2, 0], axis=1)).max(axis=1)
         area2 = norm(cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
         flat = ~(area2 > 1e-12 * edge * edge)
         if np.any(flat):

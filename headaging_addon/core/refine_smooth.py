@@ -45,17 +45,18 @@ def _outer_neighbours(nbh, fv, fs, edges, verts=None):
     four, first = four[quad], first[quad]
     at = corners[at[quad]] - first  # (g, 4) each corner's place in its quad
     centre = verts[four]
-    A, Bf = fv[first + (at + 1) % 4], fv[first + (at - 1) % 4]  # each corner's pair (next, previous)
-    s = np.sort(np.concatenate([A, Bf], axis=1), axis=1)
+    # each corner's pair (next, previous): entry c and entry c + 4 of ``pairs``
+    pairs = np.concatenate([fv[first + (at + 1) % 4], fv[first + (at - 1) % 4]], axis=1)  # (g, 8)
+    order = np.argsort(pairs, axis=1)
+    s = np.take_along_axis(pairs, order, axis=1)
     regular = np.all(s[:, ::2] == s[:, 1::2], axis=1) & np.all(s[:, 2::2] > s[:, 1:-1:2], axis=1)
-    centre, A, Bf, ring = centre[regular], A[regular], Bf[regular], s[regular, ::2]
-    # the two ring vertices sharing a corner pair with ring vertex j (its mates); the remaining
-    # ring vertex is its opposite, defined when the mates differ
-    rj = ring[:, :, None]
-    with_a, with_b = A[:, None, :] == rj, Bf[:, None, :] == rj  # (g, 4 ring, 4 pairs)
-    mate_hi = np.maximum(np.where(with_a, Bf[:, None, :], -1), np.where(with_b, A[:, None, :], -1)).max(axis=2)
-    big = np.iinfo(np.int64).max
-    mate_lo = np.minimum(np.where(with_a, Bf[:, None, :], big), np.where(with_b, A[:, None, :], big)).min(axis=2)
+    centre, ring = centre[regular], s[regular, ::2]
+    # the two ring vertices sharing a corner pair with ring vertex j (its mates: the other members
+    # of the pairs holding its two entries); the remaining ring vertex is its opposite, defined
+    # when the mates differ
+    partner = np.take_along_axis(pairs[regular], (order[regular] + 4) % 8, axis=1)
+    mate_lo = np.minimum(partner[:, ::2], partner[:, 1::2])
+    mate_hi = np.maximum(partner[:, ::2], partner[:, 1::2])
     opposite = ring.sum(axis=1, keepdims=True) - ring - mate_lo - mate_hi
     g, j = np.nonzero(mate_lo != mate_hi)
     keys = (centre[g] << np.int64(32)) | ring[g, j]
