@@ -405,7 +405,7 @@ class Bisection:
         return ok & distinct & ~flat
 
     def _longest(self, tris):
-        return self.T.e[tris, self.T.best[tris]]
+        return self.T.e.reshape(-1)[3 * tris + self.T.best[tris]]
 
     def _closure(self, fresh):
         """Mark ``fresh`` edges, then the longest edge of every triangle with a newly marked edge, and so on.
