@@ -8,8 +8,8 @@ Two exact methods, chosen by the kernel radius r (the cheaper one wins):
   kernel under half-sample symmetric ("reflect") boundaries, so one forward and one inverse
   transform blur with any sigma. Rows are transformed first; columns whose response (and
   every later one's) is below ``prune_eps`` are then dropped, so the column transforms run
-  over the kept ones only (22 % of them at sigma = 64 px on 4096 px), which changes the
-  result by less than 1e-4 (``prune_eps=0`` keeps everything: exact to float32 round-off).
+  over the kept ones only (68 / 32 / 8 % of them at sigma = 8 / 16 / 64 px), which changes
+  the result by less than 2e-4 (``prune_eps=0`` keeps everything: exact to float32 round-off).
 
 Measured on this 2-core machine (bench/bench_texture.py), 4096x4096 RGB float32: see the
 README's speed table; scipy.ndimage.gaussian_filter at sigma = 32 is 10-20x slower.
@@ -38,12 +38,13 @@ import scipy.fft
 BLENDER_TRUNCATE = 3.0
 DEFAULT_TRUNCATE = 4.0
 MODES = ("nearest", "reflect")
-# kernel radius (px) up to which direct convolution beats the DCT (4096^2 RGB, 2 cores:
-# radius 6 direct about half the DCT's time; radius 12 about equal)
-DIRECT_MAX_RADIUS = 8
+# kernel radius (px) up to which direct convolution beats the DCT (4096^2, 3 planes, 2 cores,
+# best of 3: radius 2 / 4 / 6 / 8 direct 0.15 / 0.22 / 0.28 / 0.42 s, DCT 0.37-0.39 s)
+DIRECT_MAX_RADIUS = 6
 # DCT coefficients past the last one with a response above this are dropped: the blurred
-# image changes by at most 1e-4 (steps, noise, checkerboards in 0..1.5; tests/core/test_gaussian.py)
-PRUNE_EPS = 2e-4
+# image changes by less than 2e-4 (steps, noise, checkerboards, dots in 0..1.5; typically
+# < 1e-4; tests/core/test_gaussian.py)
+PRUNE_EPS = 5e-4
 
 
 def kernel_radius(sigma, truncate=DEFAULT_TRUNCATE):
@@ -83,7 +84,7 @@ def gaussian_blur(image, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", worke
         (half-sample symmetric, as scipy's ``reflect``; slightly faster: no padding).
     workers : threads for the transforms (default: all CPUs).
     prune_eps : DCT coefficients past the last one whose kernel response exceeds this are
-        dropped (error at most about 1e-4 for images in 0..1.5); 0 keeps all of them
+        dropped (error below 2e-4 for images in 0..1.5); 0 keeps all of them
         (exact to float32 round-off).
 
     Returns

@@ -124,21 +124,22 @@ def quotient_transfer(young, reference, sigma, mask=None, strength=1.0, mode="rg
         out = np.empty((h, w, c + (alpha is not None)), dtype=np.float32)
 
         def combine(rows):
-            y_low, r_low = low[:c, rows], low[c:, rows]
-            if m is not None:
-                gm = np.maximum(low_m[rows], MASK_EPS)
-                y_low = y_low / gm
-                r_low = r_low / gm
-            detail = np.stack([d[rows] for d in rd]) / np.maximum(r_low, floor)
-            np.clip(detail, 0.0, ratio_max, out=detail)
-            aged = y_low * detail  # (c, rows, w); detail broadcasts in luminance mode
+            gm = None if m is None else np.maximum(low_m[rows], MASK_EPS)
+            blend = None if m is None else strength * m[rows]
+            detail = None
             for k in range(c):
-                y_src = yc[rows, :, k]
-                a = aged[k]
-                a -= y_src
-                a *= strength if m is None else strength * m[rows]
-                a += y_src
-                out[rows, :, k] = a
+                if detail is None or len(rd) > 1:  # luminance mode: one detail for every channel
+                    j = k if len(rd) > 1 else 0
+                    r_low = low[c + j, rows] if gm is None else low[c + j, rows] / gm
+                    detail = rd[j][rows] / np.maximum(r_low, floor)
+                    np.clip(detail, 0.0, ratio_max, out=detail)
+                aged = low[k, rows] * detail if gm is None else low[k, rows] / gm * detail
+                if blend is not None or strength != 1.0:
+                    y_src = yc[rows, :, k]
+                    aged -= y_src
+                    aged *= strength if blend is None else blend
+                    aged += y_src
+                out[rows, :, k] = aged
             if alpha is not None:
                 out[rows, :, -1] = alpha[rows]
 

@@ -27,7 +27,7 @@ def test_equals_direct_convolution(shape, sigma, mode):
         got = gaussian_blur(image, sigma, truncate=truncate, mode=mode, prune_eps=0.0)
         assert got.shape == image.shape and got.dtype == np.float32
         assert np.abs(got - expected).max() < 2e-6
-        assert np.abs(gaussian_blur(image, sigma, truncate=truncate, mode=mode) - expected).max() < 1e-4
+        assert np.abs(gaussian_blur(image, sigma, truncate=truncate, mode=mode) - expected).max() < 2e-4
 
 
 def test_kernel_longer_than_the_image():
@@ -85,26 +85,27 @@ def test_bad_mode():
 
 @pytest.mark.parametrize("mode", ["nearest", "reflect"])
 def test_direct_path_on_an_image_smaller_than_the_kernel(mode):
-    """Radius 8 (the direct convolution) on a 5x7 image: the borders repeat or reflect
+    """The widest direct-convolution kernel on a 5x7 image: the borders repeat or reflect
     more than once, as scipy's do."""
     image = np.random.default_rng(4).random((5, 7, 3)).astype(np.float32)
-    sigma = 8 / BLENDER_TRUNCATE
+    sigma = DIRECT_MAX_RADIUS / BLENDER_TRUNCATE
     assert kernel_radius(sigma, BLENDER_TRUNCATE) <= DIRECT_MAX_RADIUS
     got = gaussian_blur(image, sigma, truncate=BLENDER_TRUNCATE, mode=mode)
     assert np.abs(got - _scipy(image, sigma, BLENDER_TRUNCATE, mode)).max() < 2e-6
 
 
-@pytest.mark.parametrize("sigma", [24.0, 64.0])
-def test_pruned_dct_stays_within_1e4(sigma):
+@pytest.mark.parametrize("sigma", [8.0, 24.0, 64.0])
+def test_pruned_dct_stays_within_2e4(sigma):
     """Dropping the coefficients past the kernel's last response above PRUNE_EPS changes a
-    blurred step image, noise and a fine checkerboard by less than 1e-4."""
+    blurred step image, noise, a fine checkerboard and isolated bright dots by less than 2e-4."""
     n = 384
     rng = np.random.default_rng(5)
     steps = np.zeros((n, n), np.float32)
     steps[:, n // 2:] = 1.0
     steps[n // 3:] += 0.5
     checker = ((np.indices((n, n)) // 3).sum(0) % 2).astype(np.float32)
-    for image in (steps, rng.random((n, n)).astype(np.float32), checker):
+    dots = (rng.random((n, n)) > 0.999).astype(np.float32) * 1.5
+    for image in (steps, rng.random((n, n)).astype(np.float32), checker, dots):
         exact = gaussian_blur(image, sigma, truncate=BLENDER_TRUNCATE, prune_eps=0.0)
         pruned = gaussian_blur(image, sigma, truncate=BLENDER_TRUNCATE)
-        assert 0 < np.abs(pruned - exact).max() < 1e-4  # > 0: coefficients were dropped
+        assert 0 < np.abs(pruned - exact).max() < 2e-4  # > 0: coefficients were dropped
