@@ -37,22 +37,9 @@ RUNS = 5
 
 
 def _head(bpy):
-    import numpy as np
-
-    from headaging_addon.blender import meshio
-    from headaging_addon.core.objfile import read_obj
-
-    sample = REPO / "sample_blends" / "hm08_head.blend"
-    if sample.exists():
-        bpy.ops.wm.open_mainfile(filepath=str(sample), load_ui=False)
-        return bpy.data.objects["Head"]
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    r = read_obj(str(REPO.parent / "shared" / "assets" / "hm08" / "head_skin.obj"))
-    V = np.stack([r.V[:, 0], -r.V[:, 2], r.V[:, 1]], axis=1) * 0.1
-    mesh = meshio.arrays_to_mesh("Head", V, r.face_verts, r.face_starts, uvs={"UVMap": r.corner_uvs()})
-    obj = bpy.data.objects.new("Head", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
+    """The sample head of the repository."""
+    bpy.ops.wm.open_mainfile(filepath=str(REPO / "sample_blends" / "hm08_head.blend"), load_ui=False)
+    return bpy.data.objects["Head"]
 
 
 def _subdivide(obj, cuts):

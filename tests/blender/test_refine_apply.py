@@ -15,7 +15,6 @@ from headaging_addon.blender import meshio
 from headaging_addon.blender import refine_apply as ra
 from headaging_addon.core import mesh as cmesh
 from headaging_addon.core import refine
-from headaging_addon.core.objfile import read_obj
 from headaging_addon.core.wrinkles import WrinkleSpec, plan_wrinkle_aging
 
 REPO = Path(__file__).resolve().parents[2]
@@ -23,16 +22,10 @@ SAMPLE = REPO / "sample_blends" / "hm08_head.blend"
 FOREHEAD = [1628, 251, 3724]
 
 
-def _head(bpy, hm08_dir):
-    if SAMPLE.exists():
-        bpy.ops.wm.open_mainfile(filepath=str(SAMPLE), load_ui=False)
-        return bpy.data.objects["Head"]
-    r = read_obj(str(hm08_dir / "head_skin.obj"))
-    V = np.stack([r.V[:, 0], -r.V[:, 2], r.V[:, 1]], axis=1) * 0.1
-    mesh = meshio.arrays_to_mesh("Head", V, r.face_verts, r.face_starts, uvs={"UVMap": r.corner_uvs()})
-    obj = bpy.data.objects.new("Head", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
+def _head(bpy):
+    """The sample head (a repository file, so no fallback is needed)."""
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLE), load_ui=False)
+    return bpy.data.objects["Head"]
 
 
 def _read(mesh, name):
@@ -54,10 +47,10 @@ def _weights(obj, name="ramp"):
 
 
 @pytest.fixture
-def dressed(fresh_blend, hm08_dir):
+def dressed(fresh_blend):
     """``(obj, plan)``: the head with data on every domain, and a plan for one narrow wrinkle."""
     bpy = fresh_blend
-    obj = _head(bpy, hm08_dir)
+    obj = _head(bpy)
     me = obj.data
     V = meshio.get_positions(me)
     fv, fs = meshio.get_faces(me)
