@@ -21,7 +21,9 @@ Median of many changes, ages alternating so every change is a real change.
 from __future__ import annotations
 
 import json
+import shutil
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -140,7 +142,9 @@ def _line(label, vertices, r):
 def main():
     if not hasattr(bpy.types.Object, "headaging_age"):
         headaging_addon.register()
-    bpy.ops.wm.open_mainfile(filepath=str(SAMPLE))
+    # a copy in a temporary folder: the aged texture is saved beside the .blend, not in the repository
+    scratch = tempfile.mkdtemp(prefix="headaging_bench_age_")
+    bpy.ops.wm.open_mainfile(filepath=shutil.copy(SAMPLE, scratch))
     head = bpy.data.objects["Head"]
     age_service.use_image_texture(head, str(TEXTURES / "demo_young_albedo.png"))
     t = time.perf_counter()
@@ -159,6 +163,7 @@ def main():
     _line("synthetic grid, 24 keys", len(grid.data.vertices), measure(grid))
     cube = synthetic(2, "Cube")
     _line("drivers only (cube, 24 keys)", len(cube.data.vertices), measure(cube))
+    shutil.rmtree(scratch, ignore_errors=True)
 
 
 if __name__ == "__main__":
