@@ -152,23 +152,52 @@ class Polyline:
         evenly sampled lines (the wrinkle lines are resampled evenly).
         """
         X = np.asarray(X, dtype=np.float64)
-        m = len(self.P)
+        q, m = len(X), len(self.P)
         k = min(3, m)
         _, near = self.tree.query(X, k=k)
-        near = np.asarray(near, dtype=np.int64).reshape(len(X), k)
+        near = np.asarray(near, dtype=np.int64).reshape(q, k)
         cand = np.clip(np.concatenate([near - 1, near], axis=1), 0, m - 2)  # (q, 2k) segment ids
-        # coordinate by coordinate on (q, 2k) tables: X - start, the foot parameter u, X - foot
-        x = [X[:, j, None] - self._start[j][cand] for j in range(3)]
-        dj = [self._dir[j][cand] for j in range(3)]
-        u = np.clip((x[0] * dj[0] + x[1] * dj[1] + x[2] * dj[2]) / self._len2[cand], 0.0, 1.0)
+        # coordinate by coordinate on (q, 2k) tables (np.take: cheaper than fancy indexing):
+        # X - start, the foot parameter u, X - foot
+        x = [X[:, j, None] - np.take(self._start[j], cand) for j in range(3)]
+        dj = [np.take(self._dir[j], cand) for j in range(3)]
+        u = np.clip((x[0] * dj[0] + x[1] * dj[1] + x[2] * dj[2]) / np.take(self._len2, cand), 0.0, 1.0)
         g = [x[j] - u * dj[j] for j in range(3)]
         d2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
-        best = np.argmin(d2, axis=1)
-        r = np.arange(len(X))
-        s, ub = cand[r, best], u[r, best]
-        foot = self.P[s] + ub[:, None] * self.seg[s]
-        tangent = self.seg[s] / np.maximum(self.seglen[s], 1e-300)[:, None]
-        return np.sqrt(d2[r, best]), foot, self.cum[s] + ub * self.seglen[s], tangent
+        flat = np.arange(0, q * 2 * k, 2 * k) + np.argmin(d2, axis=1)
+        s, ub = np.take(cand, flat), np.take(u, flat)
+        foot = np.take(self.P, s, axis=0) + ub[:, None] * np.take(self.seg, s, axis=0)
+        tangent = np.take(self.seg, s, axis=0) / np.maximum(np.take(self.seglen, s), 1e-300)[:, None]
+        return np.sqrt(np.take(d2, flat)), foot, np.take(self.cum, s) + ub * np.take(self.seglen, s), tangent
+
+    def closest_of(self, V, verts):
+        """:meth:`closest` of the mesh vertices ``verts`` (sorted ids, positions ``V``), remembered:
+        later calls look up the vertices already asked for (the band's candidates, its seeds, its
+        vertices for the factors) instead of computing them again. The same values as
+        :meth:`closest` (each point's result depends on that point alone)."""
+        verts = np.asarray(verts, dtype=np.int64)
+        known = getattr(self, "_known", None)
+        if known is None or known[0] is not V or not len(known[1]):  # remembered per positions array
+            out = self.closest(np.take(V, verts, axis=0))
+            self._known = (V, verts, out)
+            return out
+        _, ids, res = known
+        pos = np.minimum(np.searchsorted(ids, verts), len(ids) - 1)
+        hit = np.take(ids, pos) == verts
+        if hit.all():
+            return tuple(np.take(r, pos, axis=0) for r in res)
+        miss = verts[~hit]
+        new = self.closest(np.take(V, miss, axis=0))
+        out = []
+        for r, w in zip(res, new):
+            o = np.empty((len(verts),) + r.shape[1:])
+            o[hit] = np.take(r, pos[hit], axis=0)
+            o[~hit] = w
+            out.append(o)
+        allv = np.concatenate([ids, miss])
+        order = np.argsort(allv, kind="stable")
+        self._known = (V, allv[order], tuple(np.concatenate([r, w])[order] for r, w in zip(res, new)))
+        return tuple(out)
 
 
 def band(surface, line, seed_faces, reach):
@@ -181,11 +210,11 @@ def band(surface, line, seed_faces, reach):
     seeds = np.unique(_s.face_corners(surface, np.unique(seed_faces))[1])
     centres, gap = line.centres(0.5 * reach)
     region, visited = _s.ball_region(surface, centres, reach + 0.5 * gap,
-                                     lambda nb: line.closest(V[nb])[0] <= reach)
+                                     lambda nb: line.closest_of(V, nb)[0] <= reach)
     region = np.union1d(region, seeds)
     r = len(region)
     lo, hi, gw = _s.local_graph_edges(surface, region)
-    d_seed = line.closest(V[seeds])[0]
+    d_seed = line.closest_of(V, seeds)[0]
     mark = _s.local_index(surface, region)
     ls = mark[seeds]
     _s.release(surface, region)
@@ -205,17 +234,18 @@ def band(surface, line, seed_faces, reach):
 
 
 def wrinkle_erosion(X, N, line, *, depth, width, taper, profile_name="crease", groove=0.3,
-                    asymmetry=0.0, carve=0.0, return_distance=False):
+                    asymmetry=0.0, carve=0.0, return_distance=False, closest=None):
     """Erosion (displacement length, object units) of one wrinkle at points ``X`` (q, 3).
 
     ``N`` (q, 3) unit normals at ``X`` (used only to tell the two sides apart), ``line`` a
     :class:`Polyline` on the surface. Returns (q,) float64, zero at distance >= width (and,
-    with ``return_distance``, also the (q,) distances to the line).
+    with ``return_distance``, also the (q,) distances to the line). ``closest``: the result of
+    ``line.closest(X)`` when already known.
     """
     X = np.asarray(X, dtype=np.float64)
     if len(X) == 0:
         return (np.zeros(0), np.zeros(0)) if return_distance else np.zeros(0)
-    d, foot, arc, tangent = line.closest(X)
+    d, foot, arc, tangent = line.closest(X) if closest is None else closest
     t = d / width
     f = profile(t, profile_name, groove, carve)
     T = taper_weight(arc, line.length, taper, width)
@@ -278,15 +308,6 @@ def face_tilt(X, Xd, face_verts, face_starts):
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def _cross(u, w):
-    """Row-wise cross product of (k, 3) arrays."""
-    out = np.empty_like(u)
-    out[:, 0] = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]
-    out[:, 1] = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
-    out[:, 2] = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
-    return out
-
-
 def max_safe_scale(X, N, e, face_verts, face_starts, max_tilt=80.0, iterations=30):
     """Largest ``s`` in [0, 1] with every face tilting at most ``max_tilt`` under ``s * e``.
 
@@ -299,15 +320,28 @@ def max_safe_scale(X, N, e, face_verts, face_starts, max_tilt=80.0, iterations=3
     starts = np.asarray(face_starts, dtype=np.int64)
     if len(starts) < 2:
         return 1.0, 0.0
-    a, b = fv, fv[corner_next(starts)]
-    A, B, dA, dB = X[a], X[b], e[a, None] * N[a], e[b, None] * N[b]  # only the faces' own vertices
-    n0 = np.add.reduceat(_cross(A, B), starts[:-1], axis=0)
-    len0 = np.sqrt(np.einsum("ij,ij->i", n0, n0))
+    a, b = fv, np.take(fv, corner_next(starts))
+    first = starts[:-1]
+    # coordinate by coordinate (1-D gathers by np.take; the same products and sums as a row-wise
+    # cross product), only the faces' own vertices
+    A = [np.take(c, a) for c in X.T]
+    B = [np.take(c, b) for c in X.T]
+    dA = [np.take(e, a) * np.take(c, a) for c in N.T]
+    dB = [np.take(e, b) * np.take(c, b) for c in N.T]
 
-    def worst(s):  # largest face tilt (degrees) under s * e: normals by Newell's sum, as face_tilt
-        n1 = np.add.reduceat(_cross(A + s * dA, B + s * dB), starts[:-1], axis=0)
-        den = len0 * np.sqrt(np.einsum("ij,ij->i", n1, n1))
-        c = np.where(den > 0, np.einsum("ij,ij->i", n0, n1) / np.where(den > 0, den, 1.0), -1.0)
+    def newell(A, B):  # face normals by Newell's sum of corner cross products, as face_tilt
+        return [np.add.reduceat(A[1] * B[2] - A[2] * B[1], first),
+                np.add.reduceat(A[2] * B[0] - A[0] * B[2], first),
+                np.add.reduceat(A[0] * B[1] - A[1] * B[0], first)]
+
+    n0 = newell(A, B)
+    len0 = np.sqrt(n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2])
+
+    def worst(s):  # largest face tilt (degrees) under s * e
+        n1 = newell([A[j] + s * dA[j] for j in range(3)], [B[j] + s * dB[j] for j in range(3)])
+        den = len0 * np.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2])
+        num = n0[0] * n1[0] + n0[1] * n1[1] + n0[2] * n1[2]
+        c = np.where(den > 0, num / np.where(den > 0, den, 1.0), -1.0)
         return float(np.degrees(np.arccos(np.clip(c.min(initial=1.0), -1.0, 1.0))))
 
     full = worst(1.0)

@@ -394,7 +394,8 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         h_band = _check_band_faces(surface, verts, s.name)
         t2 = time.perf_counter()
         lines.append((s, path, line, verts))
-        targets.append(_band_targets(s, line, surface.V[verts], verts, dist, h, h_band))
+        targets.append(_band_targets(s, line, surface.V[verts], verts, dist, h, h_band,
+                                     d=line.closest_of(surface.V, verts)[0]))
         rows.append({"name": s.name, "enabled": True, "path_length": path.length,
                      "control_points": int(len(path.controls)), "band_vertices": int(len(verts)),
                      "band_visited": int(visited + path.visited), "seconds": {"path": t1 - t0, "band": t2 - t1}})
@@ -421,9 +422,14 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         new = n + np.flatnonzero(touch[i]) if p else np.zeros(0, np.int64)
         ids = np.concatenate([verts, new])
         loc = patch.local(ids)
-        e, d = _e.wrinkle_erosion(patch.X[loc], patch.N[loc], line, depth=s.depth, width=s.width,
+        X = patch.X[loc]
+        # the band's closest points are known from the band search (the same positions)
+        known = line.closest_of(surface.V, verts)
+        fresh = line.closest(X[len(verts):])
+        near_pts = tuple(np.concatenate([a, b]) for a, b in zip(known, fresh))
+        e, d = _e.wrinkle_erosion(X, patch.N[loc], line, depth=s.depth, width=s.width,
                                   taper=s.taper, profile_name=s.profile, groove=s.groove, asymmetry=s.asymmetry,
-                                  carve=s.carve, return_distance=True)
+                                  carve=s.carve, return_distance=True, closest=near_pts)
         near[i, new - n] = d[len(verts):]
         t1 = time.perf_counter()
         moved = loc[e != 0]
@@ -462,7 +468,7 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
                         parts={row["name"]: part for row, part in zip(rows, parts)})
 
 
-def _band_targets(spec, line, X, verts, dist, h, h_band):
+def _band_targets(spec, line, X, verts, dist, h, h_band, d=None):
     """Target edge lengths ``(verts (t,), target (t,))`` of the band vertices that need one.
 
     ``X`` (b, 3) positions and ``dist`` (b,) graph distances of the band ``verts`` to the line, ``h`` the longest edge of the
@@ -473,7 +479,7 @@ def _band_targets(spec, line, X, verts, dist, h, h_band):
     ``h_band`` beyond the plane across either end (the taper is 0 there). Edges from it toward the
     profile are still cut down by the target of their other end.
     """
-    d = line.closest(X)[0]
+    d = line.closest(X)[0] if d is None else d  # straight distances of X when known
     start, end = line.P[0], line.P[-1]
     t0 = line.seg[0] / max(line.seglen[0], 1e-300)
     t1 = line.seg[-1] / max(line.seglen[-1], 1e-300)

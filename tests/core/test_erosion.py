@@ -77,6 +77,22 @@ def test_polyline_closest_is_exact():
     np.testing.assert_allclose(np.linalg.norm(X - foot, axis=1), d, atol=1e-12)
 
 
+
+def test_polyline_closest_of_remembers_vertices_and_gives_the_same_values():
+    rng = np.random.default_rng(4)
+    s = np.linspace(0, 3, 61)
+    line = E.Polyline(np.stack([s, np.sin(s), 0.2 * s], axis=1))
+    V = rng.uniform(-1, 4, (400, 3))
+    direct = line.closest(V)
+    for verts in (np.arange(0, 400, 3), np.arange(100, 300), np.arange(0, 400, 3)[10:50], np.arange(400)):
+        got = line.closest_of(V, verts)
+        for g, want in zip(got, direct):
+            assert np.array_equal(g, want[verts])
+    assert len(line._known[1]) == 400  # every vertex asked for once is remembered
+    W = V + 1.0  # another positions array is never answered from the remembered one
+    for g, want in zip(line.closest_of(W, np.arange(5, 60)), line.closest(W[5:60])):
+        assert np.array_equal(g, want)
+
 def _band(n, reach=3.0):
     V, fv, fs = grid(n, amp=0.4)
     surf = prepare_surface(V, fv, fs)
