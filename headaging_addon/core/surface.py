@@ -22,6 +22,7 @@ between threads.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -206,10 +207,10 @@ def ball_region(surface, centres, radius, keep=None):
     centres = np.atleast_2d(np.asarray(centres, dtype=np.float64))
     hits = surface.tree.query_ball_point(centres, radius, return_sorted=False)
     if centres.shape[0] == 1:
-        cand = np.asarray(hits[0], dtype=np.int64)
-    else:
-        cand = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
-    cand = np.sort(cand)
+        cand = np.sort(np.asarray(hits[0], dtype=np.int64))
+    else:  # one flat array of every list, then unique (sorted)
+        flat = np.fromiter(itertools.chain.from_iterable(hits), dtype=np.int64, count=sum(map(len, hits)))
+        cand = unique_ints(flat, surface.n)
     examined = len(cand)
     if keep is not None and len(cand):
         cand = cand[np.asarray(keep(cand), dtype=bool)]
@@ -294,6 +295,8 @@ def closest_on_triangles(P, A, B, C):
 
     Returns ``(Q (m, 3), d (m,))``. Region tests after Ericson, *Real-Time Collision
     Detection* (2005), section 5.1.5, vectorised; degenerate triangles fall back to edges.
+    Contiguous inputs are several times faster than column slices of a wider table (numpy
+    loops over rows of 3 then), the same values.
     """
     ab, ac, ap = B - A, C - A, P - A
     bp, cp = P - B, P - C
@@ -311,8 +314,9 @@ def closest_on_triangles(P, A, B, C):
         w = np.where(denom != 0, vc / denom, 0.0)
         u = 1.0 - v - w
         # apply the region tests from lowest to highest priority so that earlier ones win
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+        e43, e56 = d4 - d3, d5 - d6
+        t = e43 / (e43 + e56)
+        m = (va <= 0) & (e43 >= 0) & (e56 >= 0)
         u, v, w = np.where(m, 0.0, u), np.where(m, 1 - t, v), np.where(m, t, w)
         t = d2 / (d2 - d6)
         m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)

@@ -339,7 +339,8 @@ class _Projector:
         S = np.take(self.ring, r, axis=0)  # (p, K) store rows
         K, nt = S.shape[1], self.store.shape[1]
         X = np.take(self.store, S.ravel(), axis=0).reshape(-1, 9)
-        Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), X[:, 0:3], X[:, 3:6], X[:, 6:9])
+        corners = (np.ascontiguousarray(X[:, j : j + 3]) for j in (0, 3, 6))  # see closest_on_triangles
+        Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), *corners)
         best = np.argmin(d.reshape(-1, K * nt), axis=1)
         i = np.arange(len(P))
         return np.take(Q, i * (K * nt) + best, axis=0), self.store_ids[S[i, best // nt]]

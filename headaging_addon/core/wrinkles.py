@@ -323,10 +323,14 @@ class _Patch:
         fv = np.concatenate([cv, plan.face_verts])
         fs = np.concatenate([[0], np.cumsum(sizes), len(cv) + plan.face_starts[1:]]).astype(np.int64)
         # patch vertices: the base ones used here (sorted), then every new vertex in order
-        base = np.unique(np.concatenate([cv, plan.face_verts[plan.face_verts < n], touched]))
+        base = _s.unique_ints(np.concatenate([cv, plan.face_verts[plan.face_verts < n], touched]), n)
         self.base = base
         self.ids = np.concatenate([base, np.arange(n, n + p, dtype=np.int64)])
-        self.fv = np.where(fv < n, np.searchsorted(base, np.minimum(fv, n - 1)), fv - n + len(base))
+        mark = _s.local_index(surface, base)  # base vertex -> patch index (no searchsorted)
+        try:
+            self.fv = np.where(fv < n, np.take(mark, np.minimum(fv, n - 1)), fv - n + len(base))
+        finally:
+            _s.release(surface, base)
         self.fs = fs
         W = plan.vert_weights if p else None
         self.X = np.concatenate([surface.V[base], W @ surface.V if p else np.zeros((0, 3))])
