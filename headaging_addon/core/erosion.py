@@ -324,10 +324,12 @@ def max_safe_scale(X, N, e, face_verts, face_starts, max_tilt=80.0, iterations=3
     first = starts[:-1]
     # coordinate by coordinate (1-D gathers by np.take; the same products and sums as a row-wise
     # cross product), only the faces' own vertices
-    A = [np.take(c, a) for c in X.T]
-    B = [np.take(c, b) for c in X.T]
-    dA = [np.take(e, a) * np.take(c, a) for c in N.T]
-    dB = [np.take(e, b) * np.take(c, b) for c in N.T]
+    XT = np.ascontiguousarray(X.T)  # (np.take copies a strided column before gathering)
+    A = [np.take(c, a) for c in XT]
+    B = [np.take(c, b) for c in XT]
+    D = [e * c for c in np.ascontiguousarray(N.T)]  # per vertex, then gathered: the same products as per corner
+    dA = [np.take(c, a) for c in D]
+    dB = [np.take(c, b) for c in D]
 
     def newell(A, B):  # face normals by Newell's sum of corner cross products, as face_tilt
         return [np.add.reduceat(A[1] * B[2] - A[2] * B[1], first),
@@ -338,7 +340,10 @@ def max_safe_scale(X, N, e, face_verts, face_starts, max_tilt=80.0, iterations=3
     len0 = np.sqrt(n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2])
 
     def worst(s):  # largest face tilt (degrees) under s * e
-        n1 = newell([A[j] + s * dA[j] for j in range(3)], [B[j] + s * dB[j] for j in range(3)])
+        if s != 1.0:  # (1.0 * x == x: skip the products at full depth)
+            n1 = newell([A[j] + s * dA[j] for j in range(3)], [B[j] + s * dB[j] for j in range(3)])
+        else:
+            n1 = newell([A[j] + dA[j] for j in range(3)], [B[j] + dB[j] for j in range(3)])
         den = len0 * np.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2])
         num = n0[0] * n1[0] + n0[1] * n1[1] + n0[2] * n1[2]
         c = np.where(den > 0, num / np.where(den > 0, den, 1.0), -1.0)

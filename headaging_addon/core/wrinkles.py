@@ -275,13 +275,19 @@ def _check_band_faces(surface, verts, name):
                         "(only triangles and quads can be refined; triangulate the mesh there)")
     owner, corner, nxt = _s.face_corner_ids(surface, faces)
     fv = surface.face_verts
-    a, b = fv[corner], fv[nxt]
-    V = surface.V
-    area = np.linalg.norm(np.stack([np.bincount(owner, c, minlength=len(faces))
-                                    for c in np.cross(V[a], V[b]).T], 1), axis=1)
-    edge = np.linalg.norm(V[b] - V[a], axis=1)
-    longest = np.zeros(len(faces))
-    np.maximum.at(longest, owner, edge)
+    a, b = np.take(fv, corner), np.take(fv, nxt)
+    # coordinate by coordinate (np.take; the same products, sums and norms as row-wise
+    # cross products and np.linalg.norm)
+    A = np.take(surface.V, a, axis=0).T  # (np.take of a column of V would copy the column first)
+    B = np.take(surface.V, b, axis=0).T
+    cross = (A[1] * B[2] - A[2] * B[1], A[2] * B[0] - A[0] * B[2], A[0] * B[1] - A[1] * B[0])
+    S = [np.bincount(owner, c, minlength=len(faces)) for c in cross]
+    area = np.sqrt(S[0] * S[0] + S[1] * S[1] + S[2] * S[2])
+    E = [B[j] - A[j] for j in range(3)]
+    edge = np.sqrt(E[0] * E[0] + E[1] * E[1] + E[2] * E[2])
+    # corners come face by face (face_corner_ids), so each face's longest edge is one reduceat
+    longest = np.maximum.reduceat(edge, np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])) \
+        if len(faces) else np.zeros(0)
     flat = area <= 1e-9 * longest**2  # collinear corners or collapsed edges (area is twice the face's)
     if flat.any():
         raise MeshError(f"wrinkle '{name}': face {int(faces[flat][0])} in the band is degenerate (zero area)")
