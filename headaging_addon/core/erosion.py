@@ -269,7 +269,10 @@ def combine(parts, n):
     for verts, e in parts:
         verts = np.asarray(verts, dtype=np.int64)
         e = np.asarray(e, dtype=np.float64)
-        np.maximum.at(out, verts, np.maximum(e, 0.0))
+        if len(verts) < 2 or (verts[1:] > verts[:-1]).all():  # distinct rows: no ufunc.at (slow) needed
+            out[verts] = np.maximum(out[verts], np.maximum(e, 0.0))
+        else:
+            np.maximum.at(out, verts, np.maximum(e, 0.0))
         if (e < 0).any():
             lows.append((verts, e))
     if lows:

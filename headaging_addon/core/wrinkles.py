@@ -432,12 +432,12 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         new = n + np.flatnonzero(touch[i]) if p else np.zeros(0, np.int64)
         ids = np.concatenate([verts, new])
         loc = patch.local(ids)
-        X = patch.X[loc]
+        X = np.take(patch.X, loc, axis=0)
         # the band's closest points are known from the band search (the same positions)
         known = line.closest_of(surface.V, verts)
         fresh = line.closest(X[len(verts):])
         near_pts = tuple(np.concatenate([a, b]) for a, b in zip(known, fresh))
-        e, d = _e.wrinkle_erosion(X, patch.N[loc], line, depth=s.depth, width=s.width,
+        e, d = _e.wrinkle_erosion(X, np.take(patch.N, loc, axis=0), line, depth=s.depth, width=s.width,
                                   taper=s.taper, profile_name=s.profile, groove=s.groove, asymmetry=s.asymmetry,
                                   carve=s.carve, return_distance=True, closest=near_pts)
         near[i, new - n] = d[len(verts):]
@@ -467,7 +467,10 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
         row["seconds"] = {"path": sec["path"], "band": sec["band"], "refine": seconds["refine"] * share,
                           "factors": sec["factors"], "fold_check": sec["fold_check"]}
     erosion = _e.combine(parts, n + p)
-    moved = np.unique(np.concatenate([ids[e != 0] for ids, e in parts])) if parts else np.zeros(0, np.int64)
+    if len(parts) == 1 and (parts[0][0][1:] > parts[0][0][:-1]).all():  # one wrinkle: ids already sorted
+        moved = parts[0][0][parts[0][1] != 0]
+    else:
+        moved = np.unique(np.concatenate([ids[e != 0] for ids, e in parts])) if parts else np.zeros(0, np.int64)
     out_rows, it = [], iter(rows)
     for s in specs:
         out_rows.append(next(it) if s.enabled else {"name": s.name, "enabled": False})

@@ -147,6 +147,19 @@ def test_combine_never_overshoots_and_ignores_order():
     assert np.array_equal(single[parts[0][0]], parts[0][1])
 
 
+
+def test_combine_of_sorted_and_of_repeated_rows_matches_the_per_entry_maximum():
+    rng = np.random.default_rng(5)
+    parts = [(np.sort(rng.choice(60, 25, replace=False)), rng.uniform(-0.2, 1.0, 25)),  # distinct, sorted
+             (rng.integers(0, 60, 40), rng.uniform(0.0, 1.5, 40)),  # repeated rows, any order
+             (np.arange(30, 60), rng.uniform(0.0, 1.0, 30))]
+    want_hi, want_lo = np.zeros(60), np.zeros(60)
+    for verts, e in parts:
+        for i, x in zip(verts, e):
+            want_hi[i] = max(want_hi[i], x)
+            want_lo[i] = min(want_lo[i], x)
+    assert np.array_equal(E.combine(parts, 60), want_hi + want_lo)
+
 def test_displace_in_place_writes_only_given_rows():
     V = np.arange(30, dtype=float).reshape(10, 3)
     N = np.tile([0.0, 0.0, 1.0], (10, 1))
