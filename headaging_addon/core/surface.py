@@ -22,6 +22,7 @@ between threads.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass, field
 
@@ -264,7 +265,7 @@ def local_graph_edges(surface, region):
     for s in np.unique(sizes[inside]):
         sel = inside & (sizes == s)
         block = local[np.repeat(sel, sizes)].reshape(-1, s)
-        i, j = np.triu_indices(s, 1)
+        i, j = _pairs(int(s))
         rows.append(block[:, i].ravel())
         cols.append(block[:, j].ravel())
     if not rows:
@@ -276,6 +277,14 @@ def local_graph_edges(surface, region):
     P = np.take(surface.V, region, axis=0)  # np.take: numpy 1.26 row fancy indexing is slower
     w = row_norms(np.take(P, hi, axis=0) - np.take(P, lo, axis=0))
     return lo, hi, np.maximum(w, 1e-300)  # csgraph treats explicit zeros as missing edges
+
+
+@functools.lru_cache(maxsize=16)
+def _pairs(s):
+    """``np.triu_indices(s, 1)``, kept (it costs more than the gathers it feeds)."""
+    i, j = np.triu_indices(s, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
 
 
 def fan_triangles(surface, faces):

@@ -338,12 +338,13 @@ class _Projector:
         r = self._rows_of(faces)  # first: it may grow the tables
         S = np.take(self.ring, r, axis=0)  # (p, K) store rows
         K, nt = S.shape[1], self.store.shape[1]
-        X = np.take(self.store, S.ravel(), axis=0).reshape(-1, 9)
-        corners = (np.ascontiguousarray(X[:, j : j + 3]) for j in (0, 3, 6))  # see closest_on_triangles
-        Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), *corners)
+        X = np.take(self.store, S.ravel(), axis=0).reshape(-1, 3, 3)
+        A, B, C = np.ascontiguousarray(X.transpose(1, 0, 2))  # contiguous corners: see closest_on_triangles
+        Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), A, B, C)
         best = np.argmin(d.reshape(-1, K * nt), axis=1)
         i = np.arange(len(P))
-        return np.take(Q, i * (K * nt) + best, axis=0), self.store_ids[S[i, best // nt]]
+        face = np.take(self.store_ids, np.take(S, i * K + best // nt))
+        return np.take(Q, i * (K * nt) + best, axis=0), face
 
     def project(self, P, faces, walks=10):
         """Closest surface points to ``P`` near ``faces``: each pass searches the faces around the
@@ -375,12 +376,16 @@ def _face_planes(surface, faces):
     """Unit normal (Newell) and centroid of every face in ``faces``: two (f, 3) arrays."""
     owner, corner, nxt = _s.face_corner_ids(surface, faces)
     V, fv = surface.V, surface.face_verts
-    A, B = V[fv[corner]], V[fv[nxt]]
-    cnt = np.bincount(owner, minlength=len(faces))[:, None]
-    centre = np.stack([np.bincount(owner, A[:, i], minlength=len(faces)) for i in range(3)], 1) / cnt
-    cr = np.cross(A, B)
-    N = np.stack([np.bincount(owner, cr[:, i], minlength=len(faces)) for i in range(3)], 1)
-    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    # coordinate rows of one np.take per corner end: the same products, sums and norms as
+    # np.cross and np.linalg.norm on (k, 3) rows
+    A = np.take(V, np.take(fv, corner), axis=0).T
+    B = np.take(V, np.take(fv, nxt), axis=0).T
+    f = len(faces)
+    cnt = np.bincount(owner, minlength=f)[:, None]
+    centre = np.stack([np.bincount(owner, A[i], minlength=f) for i in range(3)], 1) / cnt
+    cr = (A[1] * B[2] - A[2] * B[1], A[2] * B[0] - A[0] * B[2], A[0] * B[1] - A[1] * B[0])
+    N = np.stack([np.bincount(owner, c, minlength=f) for c in cr], 1)
+    N /= np.maximum(_s.row_norms(N)[:, None], 1e-300)
     return N, centre
 
 
@@ -418,9 +423,11 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
         held = np.flatnonzero(pinned[1:-1])
         keep = P[1:-1][held].copy()
         inner = P[1:-1]
+        hold = len(held) > 0  # (only lines with interior control points hold any)
         for it in range(1, iterations + 1):
             inner += step * (0.5 * (P[:-2] + P[2:]) - inner)
-            inner[held] = keep
+            if hold:
+                inner[held] = keep
             if it % exact_every == 0 or it == iterations:
                 P[idx], f = proj.project(P[idx], faces[idx])
                 if not np.array_equal(f, faces[idx]):
@@ -429,7 +436,8 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
             else:
                 Ni = N[1:-1]
                 inner -= np.einsum("ij,ij->i", inner - C[1:-1], Ni)[:, None] * Ni
-                inner[held] = keep
+                if hold:
+                    inner[held] = keep
     return P, faces, np.flatnonzero(pinned)
 
 
