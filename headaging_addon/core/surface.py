@@ -317,30 +317,34 @@ def closest_on_triangles(P, A, B, C):
     d3, d4 = dot(ab, bp), dot(ac, bp)
     d5, d6 = dot(ab, cp), dot(ac, cp)
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    # comparisons and selections against arrays of 0 and 1 rather than Python numbers (the
+    # same results; numpy converts a scalar on every call, which costs more than the work here)
+    zero, one = np.zeros(len(d1)), np.ones(len(d1))
     with np.errstate(divide="ignore", invalid="ignore"):
         denom = va + vb + vc
-        v = np.where(denom != 0, vb / denom, 0.0)
-        w = np.where(denom != 0, vc / denom, 0.0)
+        solid = denom != zero
+        v = np.where(solid, vb / denom, zero)
+        w = np.where(solid, vc / denom, zero)
         u = 1.0 - v - w
         # apply the region tests from lowest to highest priority so that earlier ones win
         e43, e56 = d4 - d3, d5 - d6
         t = e43 / (e43 + e56)
-        m = (va <= 0) & (e43 >= 0) & (e56 >= 0)
-        u, v, w = np.where(m, 0.0, u), np.where(m, 1 - t, v), np.where(m, t, w)
+        m = (va <= zero) & (e43 >= zero) & (e56 >= zero)
+        u, v, w = np.where(m, zero, u), np.where(m, 1.0 - t, v), np.where(m, t, w)
         t = d2 / (d2 - d6)
-        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        u, v, w = np.where(m, 1 - t, u), np.where(m, 0.0, v), np.where(m, t, w)
-        m = (d6 >= 0) & (d5 <= d6)
-        u, v, w = np.where(m, 0.0, u), np.where(m, 0.0, v), np.where(m, 1.0, w)
+        m = (vb <= zero) & (d2 >= zero) & (d6 <= zero)
+        u, v, w = np.where(m, 1.0 - t, u), np.where(m, zero, v), np.where(m, t, w)
+        m = (d6 >= zero) & (d5 <= d6)
+        u, v, w = np.where(m, zero, u), np.where(m, zero, v), np.where(m, one, w)
         t = d1 / (d1 - d3)
-        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        u, v, w = np.where(m, 1 - t, u), np.where(m, t, v), np.where(m, 0.0, w)
-        m = (d3 >= 0) & (d4 <= d3)
-        u, v, w = np.where(m, 0.0, u), np.where(m, 1.0, v), np.where(m, 0.0, w)
-        m = (d1 <= 0) & (d2 <= 0)
-        u, v, w = np.where(m, 1.0, u), np.where(m, 0.0, v), np.where(m, 0.0, w)
+        m = (vc <= zero) & (d1 >= zero) & (d3 <= zero)
+        u, v, w = np.where(m, 1.0 - t, u), np.where(m, t, v), np.where(m, zero, w)
+        m = (d3 >= zero) & (d4 <= d3)
+        u, v, w = np.where(m, zero, u), np.where(m, one, v), np.where(m, zero, w)
+        m = (d1 <= zero) & (d2 <= zero)
+        u, v, w = np.where(m, one, u), np.where(m, zero, v), np.where(m, zero, w)
     bad = ~np.isfinite(u + v + w)
-    u, v, w = np.where(bad, 1.0, u), np.where(bad, 0.0, v), np.where(bad, 0.0, w)
+    u, v, w = np.where(bad, one, u), np.where(bad, zero, v), np.where(bad, zero, w)
     Q = u[:, None] * A + v[:, None] * B + w[:, None] * C
     return Q, row_norms(P - Q)
 
