@@ -207,7 +207,7 @@ def band(surface, line, seed_faces, reach):
     sorted, dist (b,) surface distance estimate, visited)``; see the module notes.
     """
     V = surface.V
-    seeds = np.unique(_s.face_corners(surface, np.unique(seed_faces))[1])
+    seeds = _s.unique_ints(_s.face_corners(surface, np.unique(seed_faces))[1], surface.n)
     centres, gap = line.centres(0.5 * reach)
     region, visited = _s.ball_region(surface, centres, reach + 0.5 * gap,
                                      lambda nb: line.closest_of(V, nb)[0] <= reach)

@@ -304,11 +304,10 @@ class _Projector:
         surface = self.surface
         rows = miss
         for _ in range(self.prefetch_rings):  # grow ahead: the points walk on across the faces
-            rows = _s.faces_around(surface, np.unique(_s.face_corners(surface, rows)[1]))
-        rows = rows[~np.isin(rows, self.known, assume_unique=True)]
+            rows = _s.faces_around(surface, _s.unique_ints(_s.face_corners(surface, rows)[1], surface.n))
+        rows = _not_in_sorted(rows, self.known)
         owner, cand = _s.faces_near_faces(surface, rows)
-        need = np.unique(cand)
-        need = need[~np.isin(need, self.store_ids, assume_unique=True)]
+        need = _not_in_sorted(_s.unique_ints(cand, len(surface.face_starts)), self.store_ids)
         if len(need):
             self._add_to_store(need)
         srow = np.searchsorted(self.store_ids, cand)
@@ -365,6 +364,15 @@ class _Projector:
             f[moving] = g
             moving = moving[changed]
         return Q, f
+
+
+def _not_in_sorted(x, known):
+    """The entries of ``x`` not in the sorted array ``known`` (``x[~np.isin(x, known)]``, by
+    searchsorted: np.isin sorts both again)."""
+    if not len(known):
+        return x
+    pos = np.minimum(np.searchsorted(known, x), len(known) - 1)
+    return x[np.take(known, pos) != x]
 
 
 def _project(surface, P, faces, walks=10, projector=None):

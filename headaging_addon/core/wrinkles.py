@@ -292,14 +292,18 @@ def _check_band_faces(surface, verts, name):
     if flat.any():
         raise MeshError(f"wrinkle '{name}': face {int(faces[flat][0])} in the band is degenerate (zero area)")
     n = surface.n
-    undirected = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_counts=True)
-    if (undirected[1] > 2).any():
-        k = int(undirected[0][undirected[1] > 2][0])
+    # sorted keys instead of np.unique(..., return_counts=True): a key used 3 times has itself
+    # 2 places on, twice 1 place on; the first such is the smallest, as unique would report
+    undirected = np.sort(np.minimum(a, b) * n + np.maximum(a, b))
+    over = np.flatnonzero(undirected[2:] == undirected[:-2])
+    if len(over):
+        k = int(undirected[over[0]])
         raise MeshError(f"wrinkle '{name}': edge {k // n}-{k % n} in the band is shared by more than two "
                         "faces (non-manifold)")
-    directed = np.unique(a * n + b, return_counts=True)
-    if (directed[1] > 1).any():
-        k = int(directed[0][directed[1] > 1][0])
+    directed = np.sort(a * n + b)
+    twice = np.flatnonzero(directed[1:] == directed[:-1])
+    if len(twice):
+        k = int(directed[twice[0]])
         raise MeshError(f"wrinkle '{name}': the faces at edge {k // n}-{k % n} in the band are oriented "
                         "inconsistently (flip their normals to match)")
     return float(edge.max(initial=0.0))
@@ -411,7 +415,10 @@ def plan_wrinkle_aging(V, face_verts, face_starts, specs, *, refine=True, surfac
                      "band_visited": int(visited + path.visited), "seconds": {"path": t1 - t0, "band": t2 - t1}})
     report(0.6, "refinement plan")
     t = time.perf_counter()
-    touched = np.unique(np.concatenate([ln[3] for ln in lines])) if lines else np.zeros(0, np.int64)
+    if len(lines) == 1:  # a band is sorted and distinct already
+        touched = lines[0][3]
+    else:
+        touched = np.unique(np.concatenate([ln[3] for ln in lines])) if lines else np.zeros(0, np.int64)
     if refine and lines:
         max_edge = (np.concatenate([v for v, _ in targets]), np.concatenate([t for _, t in targets]))
         plan = _refine.plan_refinement(surface.V, surface.face_verts, surface.face_starts, max_edge,

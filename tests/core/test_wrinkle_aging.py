@@ -216,6 +216,15 @@ def _with_nonmanifold(m):
     return V, fv, fs
 
 
+def _with_flipped(m):
+    """Reverse the corner order of one face at the forehead (its normal points inwards)."""
+    V, fv, fs = _copy(m)
+    v = _band_vertex(m)
+    f = next(f for f in range(len(fs) - 1) if v in fv[fs[f]:fs[f + 1]])
+    fv[fs[f]:fs[f + 1]] = fv[fs[f]:fs[f + 1]][::-1].copy()
+    return V, fv, fs
+
+
 @pytest.mark.parametrize(
     "make, kw, error, words",
     [
@@ -233,6 +242,7 @@ def _with_nonmanifold(m):
         (_with_ngon, {}, MeshError, "corners"),
         (_with_degenerate, {}, MeshError, "degenerate"),
         (_with_nonmanifold, {}, MeshError, "more than two faces .non-manifold"),
+        (_with_flipped, {}, MeshError, "oriented inconsistently"),
     ],
 )
 def test_bad_input_is_refused_by_name_and_nothing_changes(base, make, kw, error, words):
