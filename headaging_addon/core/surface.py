@@ -152,8 +152,13 @@ def _vertex_normals(V, fv, fs, vf_indptr, vf_faces):
 
 def row_norms(x):
     """Euclidean norm of every row of ``x`` (m, d): the same sum as ``np.linalg.norm(x, axis=1)``
-    (so the same bits) without its per-call checks, which dominate on the short arrays here."""
-    return np.sqrt(np.add.reduce(x * x, axis=1))
+    (so the same bits) without its per-call checks, which dominate on the short arrays here.
+    Rows of 3 are summed column by column, ``(x0^2 + x1^2) + x2^2`` in the order numpy's reduce
+    takes for so short a row, 4-6x faster than ``np.add.reduce(axis=1)`` on a few thousand rows."""
+    y = x * x
+    if y.ndim == 2 and y.shape[1] == 3:
+        return np.sqrt(y[:, 0] + y[:, 1] + y[:, 2])
+    return np.sqrt(np.add.reduce(y, axis=1))
 
 
 def unique_ints(keys, bound):

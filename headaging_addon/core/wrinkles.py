@@ -567,7 +567,7 @@ def displace(V, normals, erosion, **kwargs):
 
 
 def _unit(N):
-    norm = np.linalg.norm(N, axis=1, keepdims=True)
+    norm = _s.row_norms(N)[:, None]  # (the same values as np.linalg.norm, faster)
     return N / np.where(norm > 0, norm, 1.0)
 
 

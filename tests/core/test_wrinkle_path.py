@@ -134,3 +134,14 @@ def test_controls_on_neighbouring_vertices_keep_a_sensible_sampling(head):
     length = path.length
     assert 0 < length < 3 * surface.edge_length
     assert len(path.points) <= 4 * length / (0.05 * surface.edge_length)
+
+
+def test_row_norms_are_numpys_norms_bit_for_bit():
+    from headaging_addon.core.surface import row_norms
+
+    rng = np.random.default_rng(11)
+    for m, d in [(0, 3), (1, 3), (7, 3), (2500, 3), (300, 2), (300, 4)]:
+        x = rng.normal(size=(m, d)) * 10.0 ** rng.uniform(-100, 100, (m, 1)) * 10.0 ** rng.uniform(-3, 3, (m, d))
+        x[rng.random((m, d)) < 0.1] = 0.0
+        assert row_norms(x).tobytes() == np.linalg.norm(x, axis=1).tobytes()
+        assert row_norms(x[:, ::-1]).tobytes() == np.linalg.norm(x[:, ::-1], axis=1).tobytes()  # strided rows
