@@ -18,7 +18,12 @@ Targets (issue 3): one wrinkle <= 30 ms on 1M and <= 2x its 50k time; preparatio
 million vertices. Measured on the project's 2-core machine shared with other jobs (so wall and CPU
 times vary by +-30 % between runs): at the start of the speed work 76-128 ms on 1M (6534 new
 vertices; path 15, band 5, refine 39, factors 6, fold check 4 ms); after it about 50 ms (5077 new
-vertices; path 15, band 4, refine 21, factors 3.5, fold check 3.5 ms), ratio 1M / 50k about 1.
+vertices; path 15, band 4, refine 21, factors 3.5, fold check 3.5 ms), ratio 1M / 50k about 1; later
+37-38 ms CPU (path 11.5, band 3.4, refine 12.2, factors 3.2, fold check 3.4 ms) and, after fewer and
+cheaper numpy calls in the path, band, factors and fold check (bit-for-bit the same results), 31-33 ms
+CPU on a busy machine in the same A/B run (path 10.0, band 2.7, refine 12.2, factors 2.6, fold check
+1.8 ms; the rest is the patch, the combination and the displacement). The refinement plan is now the
+largest stage.
 """
 
 from __future__ import annotations

@@ -278,7 +278,7 @@ def local_graph_edges(surface, region):
     a, b = np.concatenate(rows), np.concatenate(cols)
     lo, hi = np.minimum(a, b), np.maximum(a, b)
     key = unique_ints(lo * r + hi, r * r)
-    lo, hi = key // r, key % r
+    lo, hi = np.divmod(key, r)  # (one pass for both)
     P = np.take(surface.V, region, axis=0)  # np.take: numpy 1.26 row fancy indexing is slower
     w = row_norms(np.take(P, hi, axis=0) - np.take(P, lo, axis=0))
     return lo, hi, np.maximum(w, 1e-300)  # csgraph treats explicit zeros as missing edges
@@ -381,7 +381,7 @@ def faces_near_faces(surface, faces):
     owner = fowner[vowner]
     m = len(surface.face_starts)
     key = unique_ints(owner * m + cand, len(faces) * m)
-    return key // m, key % m
+    return np.divmod(key, m)
 
 
 def snap_points(surface, P, k=8):
