@@ -174,7 +174,9 @@ class Polyline:
         """:meth:`closest` of the mesh vertices ``verts`` (sorted ids, positions ``V``), remembered:
         later calls look up the vertices already asked for (the band's candidates, its seeds, its
         vertices for the factors) instead of computing them again. The same values as
-        :meth:`closest` (each point's result depends on that point alone)."""
+        :meth:`closest` (each point's result depends on that point alone). Remembered per
+        positions array object: ``V`` must not change in place between calls (the band search
+        and the factors of one :func:`~.wrinkles.plan_wrinkle_aging` call use one line each)."""
         verts = np.asarray(verts, dtype=np.int64)
         known = getattr(self, "_known", None)
         if known is None or known[0] is not V or not len(known[1]):  # remembered per positions array
