@@ -103,14 +103,6 @@ def gaussian_blur(image, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", worke
     return result
 
 
-def gaussian_blur_planes(planes, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None,
-                         prune_eps=PRUNE_EPS):
-    """Like :func:`gaussian_blur` for channel-first data: (c, h, w) -> (c, h, w) float32
-    (a view with contiguous rows, see :func:`gaussian_blur_sources`)."""
-    planes = np.asarray(planes)
-    return gaussian_blur_sources(list(planes), sigma, truncate, mode, workers, prune_eps=prune_eps)
-
-
 def gaussian_blur_sources(sources, sigma, truncate=DEFAULT_TRUNCATE, mode="nearest", workers=None,
                           scale=None, prune_eps=PRUNE_EPS):
     """Blur several images of one size at once, each read in place (no layout copies).
@@ -221,7 +213,7 @@ def _blur_dct(pool, sources, weights, mode, scale, workers, prune_eps):
     def multiply(rows):
         low[:, rows] *= resp_y[rows, None] * resp_x[None, :kx]
 
-    list(pool.map(multiply, _row_chunks(ky, kx)))
+    list(pool.map(multiply, row_chunks(ky, kx)))
     low[:, ky:] = 0.0
     _in_place(scipy.fft.idct, low, axis=1, workers=workers)
     buf[:, :, kx:] = 0.0
@@ -262,13 +254,13 @@ def _fill_padded(pool, buf, sources, scale, pad_y, pad_x):
             plane[dst, :x0] = body[:, :1]
             plane[dst, x0 + w:] = body[:, -1:]
 
-    list(pool.map(fill, _row_chunks(h, w)))
+    list(pool.map(fill, row_chunks(h, w)))
     for plane in buf:
         plane[:y0] = plane[y0]
         plane[y0 + h:] = plane[y0 + h - 1]
 
 
-def _row_chunks(h, w, pixels=1 << 18):
+def row_chunks(h, w, pixels=1 << 18):
     """Row slices of about ``pixels`` pixels each (small enough to stay in cache, many enough
     to share among threads)."""
     step = max(1, pixels // max(w, 1))

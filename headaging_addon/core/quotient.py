@@ -32,7 +32,7 @@ import numpy as np
 
 from .colour import luminance, split_alpha
 from .errors import HeadagingError
-from .gaussian import BLENDER_TRUNCATE, _row_chunks, gaussian_blur_sources
+from .gaussian import BLENDER_TRUNCATE, gaussian_blur_sources, row_chunks
 
 DEFAULT_FLOOR = 1e-3       # linear; about 3/255 in sRGB: below it a reference pixel counts as black
 DEFAULT_RATIO_MAX = 4.0    # detail may at most quadruple the young colour
@@ -143,7 +143,7 @@ def quotient_transfer(young, reference, sigma, mask=None, strength=1.0, mode="rg
             if alpha is not None:
                 out[rows, :, -1] = alpha[rows]
 
-        list(pool.map(combine, _row_chunks(h, w)))
+        list(pool.map(combine, row_chunks(h, w)))
     return out[..., 0] if flat else out
 
 
