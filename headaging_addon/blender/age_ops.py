@@ -5,6 +5,7 @@ import bpy
 from ..core.errors import HeadagingError
 from . import age_service
 from .operator_support import Progress, active_mesh
+from .panel import SubPanel
 
 
 def _head(context):
@@ -68,17 +69,9 @@ class HEADAGING_OT_clear_age(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class HEADAGING_PT_age(bpy.types.Panel):
+class HEADAGING_PT_age(SubPanel, bpy.types.Panel):
     bl_label = "Age"
     bl_idname = "HEADAGING_PT_age"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Head Aging"
-    bl_parent_id = "HEADAGING_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        return _head(context) is not None
 
     def draw(self, context):
         layout = self.layout

@@ -1,5 +1,5 @@
-"""The *Head Aging* tab of the 3D view sidebar. Feature panels hang below it
-(``bl_parent_id = "HEADAGING_PT_main"``)."""
+"""The *Head Aging* tab of the 3D view sidebar. Feature panels hang below it: they subclass
+:class:`SubPanel` (placement and the mesh poll) together with ``bpy.types.Panel``."""
 
 import bpy
 
@@ -19,6 +19,20 @@ class HEADAGING_PT_main(bpy.types.Panel):
             return
         layout.label(text=obj.name, icon="MESH_DATA")
         layout.operator("headaging.mesh_info", icon="INFO")
+
+
+class SubPanel:
+    """Mixin for the feature panels below *Head Aging*: where they sit, and shown for a mesh only."""
+
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Head Aging"
+    bl_parent_id = "HEADAGING_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH"
 
 
 classes = (HEADAGING_PT_main,)

@@ -9,8 +9,9 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 from ..core import landmarks as lm
 from ..core.errors import HeadagingError
 from . import shape_service
-from .operator_support import Progress, active_mesh
 from .landmark_props import _landmark_items
+from .operator_support import Progress, active_mesh
+from .panel import SubPanel
 
 
 def _mesh_poll(cls, context, mode=None):
@@ -170,19 +171,10 @@ class HEADAGING_OT_age_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class HEADAGING_PT_shape(bpy.types.Panel):
+class HEADAGING_PT_shape(SubPanel, bpy.types.Panel):
     bl_label = "Shape Aging"
     bl_idname = "HEADAGING_PT_shape"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Head Aging"
-    bl_parent_id = "HEADAGING_PT_main"
     bl_options = {"DEFAULT_CLOSED"}
-
-    @classmethod
-    def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH"
 
     def draw(self, context):
         layout = self.layout

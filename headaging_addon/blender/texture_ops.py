@@ -26,6 +26,7 @@ from ..core.colour import linear_to_srgb
 from ..core.errors import HeadagingError
 from . import compositor, imageio
 from .operator_support import Progress
+from .panel import SubPanel
 
 MIX_NODE = "Headaging Skin Mix"
 AGED_NODE = "Headaging Aged Texture"
@@ -231,13 +232,9 @@ class HEADAGING_OT_age_texture(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class HEADAGING_PT_skin(bpy.types.Panel):
+class HEADAGING_PT_skin(SubPanel, bpy.types.Panel):
     bl_label = "Skin Texture"
     bl_idname = "HEADAGING_PT_skin"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Head Aging"
-    bl_parent_id = "HEADAGING_PT_main"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):

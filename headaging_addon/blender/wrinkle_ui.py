@@ -3,6 +3,7 @@
 import bpy
 
 from . import wrinkle_service as ws
+from .panel import SubPanel
 
 
 class HEADAGING_UL_wrinkles(bpy.types.UIList):
@@ -15,18 +16,9 @@ class HEADAGING_UL_wrinkles(bpy.types.UIList):
         row.label(text=f"{len(item.points)} pts")
 
 
-class HEADAGING_PT_wrinkles(bpy.types.Panel):
+class HEADAGING_PT_wrinkles(SubPanel, bpy.types.Panel):
     bl_label = "Wrinkles"
     bl_idname = "HEADAGING_PT_wrinkles"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Head Aging"
-    bl_parent_id = "HEADAGING_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH"
 
     def draw(self, context):
         layout = self.layout
