@@ -99,16 +99,6 @@ def key_positions(obj, name):
     return buf.reshape(-1, 3).astype(np.float64)
 
 
-def far_from_path(V, path_points, distance):
-    """Vertices farther than ``distance`` from the polyline through ``path_points``."""
-    d = np.full(len(V), np.inf)
-    for a, b in zip(path_points[:-1], path_points[1:]):
-        ab = b - a
-        t = np.clip(((V - a) @ ab) / (ab @ ab), 0.0, 1.0)
-        d = np.minimum(d, np.linalg.norm(V - (a + t[:, None] * ab), axis=1))
-    return d > distance
-
-
 def plan_of(obj):
     return ws.load_aging(obj.headaging_wrinkles.record).plan
 
@@ -175,7 +165,7 @@ def test_remove_and_reorder(fresh_blend, hm08_dir):
 
 # ----------------------------------------------------------------------------- apply / clear
 
-def test_apply_aging_writes_crease_key_and_attribute(fresh_blend, hm08_dir):
+def test_apply_aging_writes_crease_key_and_attribute(fresh_blend, hm08_dir, far_from_path):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     V0 = meshio.get_positions(obj.data)

@@ -22,16 +22,6 @@ DEPTH, WIDTH, TAPER = 0.005, 0.12, 0.1
 STAGE_FIELDS = ("path_length", "band_vertices", "edges_split", "vertices_added", "max_displacement")
 
 
-def far_from_path(V, path_points, distance):
-    """Vertices farther than ``distance`` from the polyline through ``path_points``."""
-    d = np.full(len(V), np.inf)
-    for a, b in zip(path_points[:-1], path_points[1:]):
-        ab = b - a
-        t = np.clip(((V - a) @ ab) / (ab @ ab), 0.0, 1.0)
-        d = np.minimum(d, np.linalg.norm(V - (a + t[:, None] * ab), axis=1))
-    return d > distance
-
-
 def write_spec(tmp_path, skin, **entry):
     r = read_obj(str(skin))
     wrinkle = {"name": "Forehead", "points": r.V[FOREHEAD].tolist(), "depth": DEPTH, "width": WIDTH,
@@ -42,7 +32,7 @@ def write_spec(tmp_path, skin, **entry):
     return path
 
 
-def test_wrinkle_report_and_output(fresh_blend, hm08_dir, tmp_path):
+def test_wrinkle_report_and_output(fresh_blend, hm08_dir, tmp_path, far_from_path):
     skin = hm08_dir / "head_skin.obj"
     spec = write_spec(tmp_path, skin)
     out, report_path = tmp_path / "aged.obj", tmp_path / "report.json"
