@@ -17,6 +17,15 @@ def _mesh_object(cls, context, mode=None):
     return active_mesh(cls, context, mode, edit_hint="Works in Edit Mode: select 2 or more vertices in order")
 
 
+def _aged_object(cls, context, message):
+    """The active mesh object in Object Mode if it is aged, else None (``message`` tells why)."""
+    obj = _mesh_object(cls, context, "OBJECT")
+    if obj is not None and not ws.is_aged(obj):
+        cls.poll_message_set(message)
+        return None
+    return obj
+
+
 class HEADAGING_OT_add_wrinkle(bpy.types.Operator):
     """Add a wrinkle through the selected vertices, in the order they were selected"""
 
@@ -140,13 +149,7 @@ class HEADAGING_OT_clear_aging(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = _mesh_object(cls, context, "OBJECT")
-        if obj is None:
-            return False
-        if not ws.is_aged(obj):
-            cls.poll_message_set("The object is not aged")
-            return False
-        return True
+        return _aged_object(cls, context, "The object is not aged") is not None
 
     def execute(self, context):
         obj = context.active_object
@@ -169,11 +172,8 @@ class HEADAGING_OT_transfer_aging(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = _mesh_object(cls, context, "OBJECT")
+        obj = _aged_object(cls, context, "The active object (the base) must be aged")
         if obj is None:
-            return False
-        if not ws.is_aged(obj):
-            cls.poll_message_set("The active object (the base) must be aged")
             return False
         if not any(o is not obj and o.type == "MESH" for o in context.selected_objects):
             cls.poll_message_set("Also select the derived heads to transfer to")

@@ -247,7 +247,9 @@ def test_clear_restores_exactly_and_reapply_starts_from_original(fresh_blend, hm
     before = snapshot(obj)
     meshes = len(bpy.data.meshes)
     add_forehead(obj)
+    assert not bpy.ops.headaging.clear_aging.poll()  # nothing to clear yet
     assert bpy.ops.headaging.apply_aging() == {"FINISHED"}
+    assert bpy.ops.headaging.clear_aging.poll()
     first = len(obj.data.vertices)
     obj.headaging_wrinkles.items[0].depth = 2 * DEPTH
     assert bpy.ops.headaging.apply_aging() == {"FINISHED"}
@@ -387,9 +389,16 @@ def test_transfer_to_five_derived_heads(fresh_blend, hm08_dir):
     fv2, fs2 = refine.apply_faces(plan, fv0, fs0)
     derived = [obj_head(bpy, hm08_dir / f"{name}.obj", name) for name in DERIVED]
     originals = [meshio.get_positions(d.data) for d in derived]
+    bpy.context.view_layer.objects.active = derived[0]
+    assert not bpy.ops.headaging.transfer_aging.poll()  # the active head (the base) is not aged
+    bpy.context.view_layer.objects.active = obj
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    obj.select_set(True)
+    assert not bpy.ops.headaging.transfer_aging.poll()  # no heads selected to transfer to
     for d in derived:
         d.select_set(True)
-    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.headaging.transfer_aging.poll()
     assert bpy.ops.headaging.transfer_aging() == {"FINISHED"}
     depths = []
     for d, V0 in zip(derived, originals):
