@@ -308,50 +308,89 @@ def closest_on_triangles(P, A, B, C):
     """Closest points on triangles ``ABC`` to points ``P`` (all (m, 3), row by row).
 
     Returns ``(Q (m, 3), d (m,))``. Region tests after Ericson, *Real-Time Collision
-    Detection* (2005), section 5.1.5, vectorised; degenerate triangles fall back to edges.
-    Contiguous inputs are several times faster than column slices of a wider table (numpy
-    loops over rows of 3 then), the same values.
+    Detection* (2005), section 5.1.5, vectorised (:func:`_closest_on_triangle_columns`, which
+    this lays the rows out for); degenerate triangles fall back to edges.
     """
-    ab, ac, ap = B - A, C - A, P - A
-    bp, cp = P - B, P - C
+    m = len(P)
+    X = np.empty((15, m))
+    X[0:3], X[3:6], X[6:9] = A.T, B.T, C.T
+    np.subtract(X[3:6], X[0:3], out=X[9:12])
+    np.subtract(X[6:9], X[0:3], out=X[12:15])
+    Q, d = _closest_on_triangle_columns(np.ascontiguousarray(np.asarray(P, dtype=np.float64).T), X)
+    return np.ascontiguousarray(Q.T), d
 
-    def dot(x, y):
-        return np.einsum("ij,ij->i", x, y)
 
-    d1, d2 = dot(ab, ap), dot(ac, ap)
-    d3, d4 = dot(ab, bp), dot(ac, bp)
-    d5, d6 = dot(ab, cp), dot(ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    # comparisons and selections against arrays of 0 and 1 rather than Python numbers (the
-    # same results; numpy converts a scalar on every call, which costs more than the work here)
-    zero, one = np.zeros(len(d1)), np.ones(len(d1))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = va + vb + vc
-        solid = denom != zero
-        v = np.where(solid, vb / denom, zero)
-        w = np.where(solid, vc / denom, zero)
-        u = 1.0 - v - w
-        # apply the region tests from lowest to highest priority so that earlier ones win
-        e43, e56 = d4 - d3, d5 - d6
-        t = e43 / (e43 + e56)
-        m = (va <= zero) & (e43 >= zero) & (e56 >= zero)
-        u, v, w = np.where(m, zero, u), np.where(m, 1.0 - t, v), np.where(m, t, w)
-        t = d2 / (d2 - d6)
-        m = (vb <= zero) & (d2 >= zero) & (d6 <= zero)
-        u, v, w = np.where(m, 1.0 - t, u), np.where(m, zero, v), np.where(m, t, w)
-        m = (d6 >= zero) & (d5 <= d6)
-        u, v, w = np.where(m, zero, u), np.where(m, zero, v), np.where(m, one, w)
-        t = d1 / (d1 - d3)
-        m = (vc <= zero) & (d1 >= zero) & (d3 <= zero)
-        u, v, w = np.where(m, 1.0 - t, u), np.where(m, t, v), np.where(m, zero, w)
-        m = (d3 >= zero) & (d4 <= d3)
-        u, v, w = np.where(m, zero, u), np.where(m, one, v), np.where(m, zero, w)
-        m = (d1 <= zero) & (d2 <= zero)
-        u, v, w = np.where(m, one, u), np.where(m, zero, v), np.where(m, zero, w)
-    bad = ~np.isfinite(u + v + w)
-    u, v, w = np.where(bad, one, u), np.where(bad, zero, v), np.where(bad, zero, w)
-    Q = u[:, None] * A + v[:, None] * B + w[:, None] * C
-    return Q, row_norms(P - Q)
+# Ericson's regions in his order of precedence, as "value <= 0" tests on the rows of the
+# kernel's table (see _closest_on_triangle_columns): row index and sign (-1 tests value >= 0),
+# three tests per region (regions with two repeat one). The last region always holds.
+_REGION_TESTS = (
+    ((0, 1), (5, 1), (5, 1)),  # vertex A: d1 <= 0, d2 <= 0
+    ((1, -1), (12, 1), (12, 1)),  # vertex B: d3 >= 0, d4 - d3 <= 0
+    ((16, 1), (0, -1), (1, 1)),  # edge AB: vc <= 0, d1 >= 0, d3 <= 0
+    ((7, -1), (13, 1), (13, 1)),  # vertex C: d6 >= 0, d5 - d6 <= 0
+    ((15, 1), (5, -1), (7, 1)),  # edge AC: vb <= 0, d2 >= 0, d6 <= 0
+    ((14, 1), (12, -1), (13, -1)),  # edge BC: va <= 0, d4 - d3 >= 0, d5 - d6 >= 0
+    ((17, 1), (17, -1), (17, 1)),  # degenerate (zero area), no edge region: vertex A
+    ((18, 1), (18, 1), (18, 1)),  # inside the face (row 18 holds zeros)
+)
+_TEST_ROWS = np.array([[t[k][0] for t in _REGION_TESTS] for k in range(3)])  # (3, regions)
+_TEST_SIGNS = np.array([[t[k][1] for t in _REGION_TESTS] for k in range(3)], dtype=np.float64)[:, :, None]
+# barycentric weights (u, v, w) of each region, as rows of the kernel's weight table:
+# 0 zeros, 1 ones, 2..4 t of AB, AC, BC, 5..7 their 1 - t, 8..10 the face's (u, v, w)
+_REGION_WEIGHTS = np.array([(1, 0, 0), (0, 1, 0), (5, 2, 0), (0, 0, 1), (6, 0, 3), (0, 7, 4), (1, 0, 0),
+                            (8, 9, 10)]).T  # (3, regions)
+
+
+def _closest_on_triangle_columns(P, X):
+    """:func:`closest_on_triangles` on coordinate rows: ``P`` (3, m) and ``X`` (15, m), the rows
+    of the corners ``A``, ``B``, ``C`` and of the edges ``ab = B - A``, ``ac = C - A`` (x, y, z
+    each), all C-contiguous. Returns ``(Q (3, m), d (m,))``.
+
+    Ericson's algorithm with one array operation per step for every triangle at once: the six
+    dot products ``d1..d6`` of the edges with ``P - A``, ``P - B``, ``P - C``, the signed areas
+    ``va, vb, vc``, then for each row the first region (in Ericson's order) whose tests hold,
+    and its barycentric weights picked from a table. The same arithmetic as the textbook, term by
+    term: each dot product is ``(x0 y0 + x2 y2) + x1 y1`` (the order numpy 1.26's einsum takes
+    on rows of 3, which the row version used), ``Q = (u A + v B) + w C``; for finite input the
+    results are those of the step-by-step version, bit for bit (tested). About 45 array
+    operations whatever ``m`` is: on the short arrays of a projection pass their count, not the
+    data, is the cost.
+    """
+    m = P.shape[1]
+    corners = X[0:9].reshape(3, 3, m)
+    prod = X[9:15].reshape(2, 1, 3, m) * (P - corners)  # (edge ab/ac, corner a/b/c, xyz, m)
+    T = np.empty((19, m))  # the tested values, rows as in _REGION_TESTS
+    D = T[0:10].reshape(2, 5, m)  # d1 d3 d5 d1 d3 / d2 d4 d6 d2 d4 (repeats: the areas below)
+    np.add(prod[:, :, 0], prod[:, :, 2], out=D[:, 0:3])
+    D[:, 0:3] += prod[:, :, 1]
+    D[:, 3:5] = D[:, 0:2]
+    np.subtract(T[[0, 5, 6, 2]], T[[1, 7, 1, 7]], out=T[10:14])  # d1-d3, d2-d6, d4-d3, d5-d6
+    np.subtract(D[0, 1:4] * D[1, 2:5], D[0, 2:5] * D[1, 1:4], out=T[14:17])  # va, vb, vc
+    np.add(T[14], T[15], out=T[17])
+    T[17] += T[16]  # va + vb + vc
+    T[18] = 0.0
+    W = np.empty((11, m))  # weight table, rows as in _REGION_WEIGHTS
+    W[0], W[1] = 0.0, 1.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        np.divide(T[[0, 5]], T[10:12], out=W[2:4])  # t on AB, AC
+        np.divide(T[12], T[12] + T[13], out=W[4])  # t on BC
+        np.subtract(1.0, W[2:5], out=W[5:8])
+        np.divide(T[15:17], T[17], out=W[9:11])  # v, w inside
+        np.subtract(1.0, W[9], out=W[8])
+        W[8] -= W[10]
+        hold = np.take(T, _TEST_ROWS, axis=0) * _TEST_SIGNS <= 0.0  # (3, regions, m)
+        region = np.argmax(hold[0] & hold[1] & hold[2], axis=0)
+        pick = np.take(_REGION_WEIGHTS, region, axis=1) * m + np.arange(m)
+        uvw = np.take(W, pick)  # (3, m)
+        ok = np.isfinite(uvw[0] + uvw[1] + uvw[2])
+    if not ok.all():
+        uvw[:, ~ok] = ((1.0,), (0.0,), (0.0,))
+    qa = uvw.reshape(3, 1, m) * corners
+    Q = qa[0] + qa[1]
+    Q += qa[2]
+    diff = P - Q
+    diff *= diff
+    return Q, np.sqrt(diff[0] + diff[1] + diff[2])
 
 
 def closest_on_faces(surface, P, owner, faces):

@@ -25,7 +25,9 @@ Design (Skorkovská et al. 2017 only say "the user picks the endpoints"; the res
    points pinned, each step followed by a projection back onto the surface: onto the plane of
    the point's face, and every 6th step exactly onto the closest surface point, searched
    ring by ring from the face the point was on until its face stops changing (so it walks
-   across faces but never jumps to another part of the surface). This is a discrete
+   across faces but never jumps to another part of the surface). A new sample of a level
+   first walks the same way by face centroids (to the face of its ring whose centroid is
+   nearest, a cheap step), so that the exact search starts near where it ends. This is a discrete
    curve-shortening flow: the coarse levels straighten the graph path's overall bends, the
    fine ones its zig-zag, and a path between two control points tends to the surface
    geodesic that the graph path approximated. The projections use tables built once per
@@ -243,18 +245,19 @@ def _resample(P, faces, pinned, spacing):
 class _Projector:
     """Closest-point projection near given faces, with the per-face work done once per line.
 
-    It keeps two tables for the faces near the line: a *store* of faces (their fan triangles'
-    corner positions, padded with copies of the last triangle) and, for every face a point may
-    sit on, its *ring*: the faces sharing a vertex with it (the candidates of
-    :func:`.surface.faces_near_faces`, in the same sorted order), as store rows padded with copies
-    of the first candidate, plus its plane (:func:`_face_planes`). A pass then only gathers
-    the triangles of the rings of the points' faces, runs :func:`.surface.closest_on_triangles`
-    on them and keeps the first smallest distance of each point: the same triangles in the same
-    order, the same arithmetic and the same tie-break as :func:`.surface.closest_on_faces`
-    (copies never come before their original), so bit-for-bit the same results, without
-    rebuilding the candidates on every pass. Rings are built for the faces around the graph
-    path and ``prefetch_rings`` rings beyond, and again with rings ahead when a point walks
-    onto a face that has none yet.
+    It keeps two tables for the faces near the line: a *store* of faces (the coordinate rows of
+    their fan triangles' corners and edges, the layout of
+    :func:`.surface._closest_on_triangle_columns`, padded with copies of the last triangle, and
+    their centroids) and, for every face a point may sit on, its *ring*: the faces sharing a
+    vertex with it (the candidates of :func:`.surface.faces_near_faces`, in the same sorted
+    order), as store rows padded with copies of the first candidate, plus its plane
+    (:func:`_face_planes`). A pass then only gathers the triangles of the rings of the points'
+    faces, finds the closest point on each and keeps the first smallest distance of each point:
+    the same triangles in the same order, the same arithmetic and the same tie-break as
+    :func:`.surface.closest_on_faces` (copies never come before their original), so bit-for-bit
+    the same results, without rebuilding the candidates on every pass. Rings are built for the
+    faces around the graph path and ``prefetch_rings`` rings beyond, and again with rings ahead
+    when a point walks onto a face that has none yet.
     """
 
     prefetch_rings = 3
@@ -262,7 +265,8 @@ class _Projector:
     def __init__(self, surface):
         self.surface = surface
         self.store_ids = np.zeros(0, np.int64)  # sorted face ids of the store
-        self.store = np.zeros((0, 1, 9))  # (faces, fan triangles, 9): corners A, B, C
+        self.store = np.zeros((15, 0, 1))  # (15, faces, fan triangles): rows A, B, C, B - A, C - A
+        self.store_centre = np.zeros((0, 3))  # centroid of every store face
         self.known = np.zeros(0, np.int64)  # sorted face ids that have a ring
         self.ring = np.zeros((0, 1), np.int64)  # (known, K) store rows of the ring
         self.N = np.zeros((0, 3))
@@ -285,19 +289,24 @@ class _Projector:
         surface = self.surface
         T, owner = _s.fan_triangles(surface, faces)
         counts = np.bincount(owner, minlength=len(faces))
-        nt = max(self.store.shape[1], int(counts.max()))
+        nt = max(self.store.shape[2], int(counts.max()))
         j = np.arange(nt)[None, :]
         take = (np.cumsum(counts) - counts)[:, None] + np.minimum(j, counts[:, None] - 1)
-        V = surface.V
-        tri = np.take(np.concatenate([np.take(V, T[:, i], axis=0) for i in range(3)], axis=1), take, axis=0)
+        cols = np.empty((15, len(T)))  # rows A, B, C, B - A, C - A of every triangle
+        for i in range(3):
+            cols[3 * i : 3 * i + 3] = np.take(surface.V, T[:, i], axis=0).T
+        np.subtract(cols[3:9], np.concatenate([cols[0:3], cols[0:3]]), out=cols[9:15])
+        tri = np.take(cols, take, axis=1)
         store = self.store
-        if nt > store.shape[1]:
-            store = np.concatenate([store, np.repeat(store[:, -1:], nt - store.shape[1], axis=1)], axis=1)
+        if nt > store.shape[2]:
+            store = np.concatenate([store, np.repeat(store[:, :, -1:], nt - store.shape[2], axis=2)], axis=2)
         ids = np.concatenate([self.store_ids, faces])
         order = np.argsort(ids, kind="stable")
         inverse = np.empty_like(order)
         inverse[order] = np.arange(len(order))
-        self.store_ids, self.store = ids[order], np.concatenate([store, tri])[order]
+        self.store_ids = ids[order]
+        self.store_centre = np.concatenate([self.store_centre, _face_planes(surface, faces)[1]])[order]
+        self.store = np.ascontiguousarray(np.concatenate([store, tri], axis=1)[:, order])  # (take needs it)
         self.ring = inverse[self.ring]
 
     def _grow(self, miss):
@@ -327,6 +336,26 @@ class _Projector:
         self.N = np.concatenate([self.N, N])[order]
         self.centre = np.concatenate([self.centre, centre])[order]
 
+    def descend(self, P, faces, steps=32):
+        """Start faces for :meth:`project`: from ``faces[i]``, step to the face of its ring whose
+        centroid is nearest to ``P[i]`` until the face itself is the nearest (at most ``steps``
+        steps). A cheap walk across the faces, as local as the exact one, for points that start
+        far from their face (new samples between far-apart old ones)."""
+        faces = np.array(faces, dtype=np.int64)
+        idx = np.arange(len(P))
+        for _ in range(steps):
+            r = self._rows_of(faces[idx])  # first: it may grow the tables
+            S = np.take(self.ring, r, axis=0)  # (q, K) store rows
+            off = np.take(self.store_centre, S, axis=0) - P[idx, None, :]
+            near = np.argmin(np.einsum("ijk,ijk->ij", off, off), axis=1)
+            g = np.take(self.store_ids, S[np.arange(len(idx)), near])
+            moved = g != faces[idx]
+            faces[idx] = g
+            idx = idx[moved]
+            if not len(idx):
+                break
+        return faces
+
     def planes(self, faces):
         """``(N, centre)`` of :func:`_face_planes` for ``faces``."""
         r = self._rows_of(faces)
@@ -336,14 +365,13 @@ class _Projector:
         """One pass: ``(Q, face)``, the closest point to ``P[i]`` on the faces around ``faces[i]``."""
         r = self._rows_of(faces)  # first: it may grow the tables
         S = np.take(self.ring, r, axis=0)  # (p, K) store rows
-        K, nt = S.shape[1], self.store.shape[1]
-        X = np.take(self.store, S.ravel(), axis=0).reshape(-1, 3, 3)
-        A, B, C = np.ascontiguousarray(X.transpose(1, 0, 2))  # contiguous corners: see closest_on_triangles
-        Q, d = _s.closest_on_triangles(np.repeat(P, K * nt, axis=0), A, B, C)
+        K, nt = S.shape[1], self.store.shape[2]
+        X = np.take(self.store, S.ravel(), axis=1).reshape(15, -1)
+        Q, d = _s._closest_on_triangle_columns(np.repeat(P.T, K * nt, axis=1), X)
         best = np.argmin(d.reshape(-1, K * nt), axis=1)
         i = np.arange(len(P))
         face = np.take(self.store_ids, np.take(S, i * K + best // nt))
-        return np.take(Q, i * (K * nt) + best, axis=0), face
+        return np.take(Q, i * (K * nt) + best, axis=1).T, face
 
     def project(self, P, faces, walks=10):
         """Closest surface points to ``P`` near ``faces``: each pass searches the faces around the
@@ -406,8 +434,10 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
     ``p_i += step * (mid(p_{i-1}, p_{i+1}) - p_i)``. After a step each point goes back to the
     plane of its face; every ``exact_every`` steps and at the end of a level it is projected
     exactly onto the surface (:func:`_project`: walking ring by ring from the face it was on,
-    so points move across the surface and never jump to another part of it). The coarse levels remove the bends of the graph path
-    as a whole, the fine ones the zig-zag of its steps.
+    so points move across the surface and never jump to another part of it). The new samples
+    of a level start their walk where the cheap walk by face centroids
+    (:meth:`_Projector.descend`) from the face of their nearer old sample ends. The coarse
+    levels remove the bends of the graph path as a whole, the fine ones the zig-zag of its steps.
     """
     proj = projector or _Projector(surface)
     pinned = np.asarray(pinned, dtype=bool)
@@ -423,7 +453,7 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
         free = ~pinned
         if not free.any():
             continue
-        P[free], faces[free] = proj.project(P[free], faces[free])
+        P[free], faces[free] = proj.project(P[free], proj.descend(P[free], faces[free]))
         N, C = proj.planes(faces)
         idx = np.flatnonzero(free)
         # the steps run on the slice of interior points (views, no gathers) and give the

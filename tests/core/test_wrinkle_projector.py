@@ -1,8 +1,9 @@
 """The wrinkle line's table-driven projection gives bit-for-bit what the direct search gives.
 
 The direct search (rebuild the candidate faces around each point's face on every pass, then
-:func:`closest_on_faces`) is how the smoothing projected before the tables; it is written out
-here as the reference.
+:func:`closest_on_faces`, walking from the face each point had) is how the smoothing projected
+before the tables and the centroid walk; it is written out here as the reference, and so is the
+step-by-step closest point on a triangle that the array version replaces.
 """
 
 import numpy as np
@@ -15,10 +16,13 @@ from headaging_addon.core.surface import closest_on_faces, faces_near_faces, pre
 
 
 class DirectProjector:
-    """Reference: the per-pass direct search (no tables)."""
+    """Reference: the per-pass direct search (no tables), walking from the given faces."""
 
     def __init__(self, surface):
         self.surface = surface
+
+    def descend(self, P, faces):
+        return np.array(faces, dtype=np.int64)  # no centroid walk: the exact walk does it all
 
     def project(self, P, faces, walks=10):
         faces = np.asarray(faces, dtype=np.int64)
@@ -87,7 +91,7 @@ def test_projection_matches_the_direct_search_while_the_tables_grow():
         np.testing.assert_array_equal(C1, C0)
         grown.append(len(proj.known))
     assert grown[-1] > grown[0]  # the test did exercise the growth
-    assert proj.store.shape[1] == 2  # faces with one and with two fan triangles in one store
+    assert proj.store.shape[2] == 2  # faces with one and with two fan triangles in one store
 
 
 def test_vertex_on_a_shared_corner_keeps_the_direct_tie_break():
@@ -121,6 +125,94 @@ def test_wrinkle_path_is_bit_for_bit_the_direct_one(which, monkeypatch, request)
     np.testing.assert_array_equal(fast.points, direct.points)
     np.testing.assert_array_equal(fast.faces, direct.faces)
     np.testing.assert_array_equal(fast.controls, direct.controls)
+
+
+def reference_closest_on_triangles(P, A, B, C):
+    """Ericson's closest point on a triangle, region by region with np.where (rows (m, 3)); each
+    dot product summed as ``(x0 y0 + x2 y2) + x1 y1``, as numpy 1.26's einsum does on rows of 3."""
+
+    def dot(x, y):
+        p = x * y
+        return (p[:, 0] + p[:, 2]) + p[:, 1]
+
+    ab, ac, ap, bp, cp = B - A, C - A, P - A, P - B, P - C
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    e43, e56 = d4 - d3, d5 - d6
+    with np.errstate(all="ignore"):
+        denom = va + vb + vc
+        solid = denom != 0
+        v = np.where(solid, vb / denom, 0.0)
+        w = np.where(solid, vc / denom, 0.0)
+        u = 1.0 - v - w
+        regions = [  # lowest precedence first: later ones win
+            ((va <= 0) & (e43 >= 0) & (e56 >= 0), lambda t: (0.0, 1.0 - t, t), e43 / (e43 + e56)),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda t: (1.0 - t, 0.0, t), d2 / (d2 - d6)),
+            ((d6 >= 0) & (d5 <= d6), lambda t: (0.0, 0.0, 1.0), None),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda t: (1.0 - t, t, 0.0), d1 / (d1 - d3)),
+            ((d3 >= 0) & (d4 <= d3), lambda t: (0.0, 1.0, 0.0), None),
+            ((d1 <= 0) & (d2 <= 0), lambda t: (1.0, 0.0, 0.0), None),
+        ]
+        for m, weights, t in regions:
+            nu, nv, nw = weights(t if t is not None else 0.0)
+            u, v, w = np.where(m, nu, u), np.where(m, nv, v), np.where(m, nw, w)
+        bad = ~np.isfinite(u + v + w)
+    u, v, w = np.where(bad, 1.0, u), np.where(bad, 0.0, v), np.where(bad, 0.0, w)
+    Q = u[:, None] * A + v[:, None] * B + w[:, None] * C
+    return Q, np.linalg.norm(P - Q, axis=1)
+
+
+def test_closest_on_triangles_is_the_step_by_step_algorithm_bit_for_bit():
+    from headaging_addon.core.surface import closest_on_triangles
+
+    rng = np.random.default_rng(3)
+    regions_seen = np.zeros(3, bool)
+    for rep in range(60):
+        m = int(rng.integers(1, 1500))
+        A, B, C = (rng.normal(size=(m, 3)) for _ in range(3))
+        P = 2.0 * rng.normal(size=(m, 3))
+        k = max(m // 8, 1)
+        B[:k] = A[:k]  # a degenerate edge
+        C[k : 2 * k] = A[k : 2 * k] + 0.5 * (B[k : 2 * k] - A[k : 2 * k])  # collinear corners
+        B[2 * k : 3 * k] = C[2 * k : 3 * k] = A[2 * k : 3 * k]  # a point
+        P[3 * k : 4 * k] = A[3 * k : 4 * k]  # on a corner
+        P[4 * k : 5 * k] = 0.5 * (B[4 * k : 5 * k] + C[4 * k : 5 * k])  # on an edge
+        inside = slice(5 * k, 6 * k)
+        P[inside] = (A + B + C)[inside] / 3.0 + 1e-3 * rng.normal(size=P[inside].shape)
+        scale = 10.0 ** rng.uniform(-30, 30, (m, 1))
+        P, A, B, C = P * scale, A * scale, B * scale, C * scale
+        Q1, d1 = closest_on_triangles(P, A, B, C)
+        Q0, d0 = reference_closest_on_triangles(P, A, B, C)
+        np.testing.assert_array_equal(Q1, Q0)
+        np.testing.assert_array_equal(d1, d0)
+        assert Q1.shape == (m, 3) and Q1.flags.c_contiguous
+        # the cases above reach corners, points on the triangles and points off them
+        regions_seen |= [np.any(np.all(Q1 == A, axis=1)), np.any(d1 == 0), np.any(d1 > 0)]
+    assert regions_seen.all()
+
+
+def test_centroid_walk_starts_the_exact_walk_where_it_ends():
+    """The centroid walk ends on a face whose centroid is the nearest of its ring's, and the
+    exact projection started there gives what it gives from the far start faces."""
+    V, fv, fs = mixed_grid()
+    surf = prepare_surface(V, fv, fs)
+    rng = np.random.default_rng(8)
+    proj = wp._Projector(surf)
+    f_true = rng.integers(0, len(fs) - 1, 60)
+    P = V[fv[fs[f_true]]] + rng.normal(scale=[0.6, 0.6, 0.1], size=(60, 3))
+    far = np.clip(fv[fs[f_true]] + rng.integers(-5, 6, 60) * 31, 0, len(V) - 1)  # up to 5 rows away
+    start = np.array([wp._s.faces_around(surf, [v])[0] for v in far])
+    ends = proj.descend(P, start)
+    assert (ends != start).mean() > 0.5  # most points did walk
+    owner, cand = faces_near_faces(surf, ends)
+    C = wp._face_planes(surf, cand)[1]
+    dist = np.linalg.norm(C - P[owner], axis=1)
+    nearest = np.array([cand[owner == i][np.argmin(dist[owner == i])] for i in range(len(P))])
+    np.testing.assert_array_equal(ends, nearest)
+    Q1, f1 = proj.project(P, ends)
+    Q0, f0 = DirectProjector(surf).project(P, start, walks=40)  # walks enough to get there
+    np.testing.assert_array_equal(f1, f0)
+    np.testing.assert_array_equal(Q1, Q0)
 
 
 def test_unique_ints_in_both_widths():
