@@ -358,7 +358,7 @@ def _sparse_targets(max_edge, n):
 
 def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     """Turn a finished :class:`refine_bisect.Bisection` into a :class:`RefinementPlan`."""
-    order = np.argsort(bis.faces)  # the activated faces are distinct
+    order = np.argsort(bis.faces, kind="stable")  # distinct, in a few sorted runs
     faces = bis.faces[order]
     at = np.searchsorted(faces, bis.T.view("src"))  # each triangle's face, as its place in ``faces``
     changed = np.bincount(at, minlength=len(faces)) > bis.init_tris[order]

@@ -39,6 +39,34 @@ def not_in_sorted(a, b):
     return a[b[at] != a]
 
 
+def merge_sorted(a, b):
+    """The sorted union of the sorted, disjoint ``a`` and ``b`` (numpy's stable sort finds the two runs)."""
+    return np.sort(np.concatenate([a, b]), kind="stable")
+
+
+def sorted_distinct(a):
+    """``np.unique(a)`` for an ``a`` that is sorted already."""
+    if len(a) < 2:
+        return a.copy()
+    keep = np.empty(len(a), bool)
+    keep[0] = True
+    np.not_equal(a[1:], a[:-1], out=keep[1:])
+    return a[keep]
+
+
+def unique_inverse(a):
+    """``np.unique(a, return_inverse=True)`` for a 1-D integer ``a`` (through a stable argsort,
+    several times faster than numpy's default sort on a few thousand int64 in numpy 1.26)."""
+    perm = np.argsort(a, kind="stable")
+    s = a[perm]
+    first = np.empty(len(a), bool)
+    first[:1] = True
+    np.not_equal(s[1:], s[:-1], out=first[1:])
+    inverse = np.empty(len(a), np.int64)
+    inverse[perm] = np.cumsum(first) - 1
+    return s[first], inverse
+
+
 def edge_keys(a, b):
     """Key of the undirected edges ``(a, b)`` (int64 arrays of equal shape)."""
     return (np.minimum(a, b) << _SHIFT) | np.maximum(a, b)
@@ -119,12 +147,15 @@ class Neighbourhood:
         mask[verts] = True
         return np.flatnonzero(mask[self.fv])
 
-    def cover(self, verts):
-        """Make every face around the distinct vertices ``verts`` known."""
-        verts = not_in_sorted(verts, self.covered)  # callers pass distinct vertices
+    def cover(self, verts, distinct=True):
+        """Make every face around the vertices ``verts`` (sorted and distinct unless ``distinct`` is False)
+        known."""
+        verts = not_in_sorted(verts, self.covered)
+        if not distinct:
+            verts = np.unique(verts)
         if not len(verts):
             return
-        self.covered = np.sort(np.concatenate([self.covered, verts]))  # disjoint: the union
+        self.covered = merge_sorted(self.covered, verts)  # disjoint: the union
         if self.vc_faces is not None:  # the prepared table knows the face of every corner
             lo = self.vc_indptr[verts]
             faces = self.vc_faces[ranges(lo, self.vc_indptr[verts + 1] - lo)]
@@ -133,7 +164,7 @@ class Neighbourhood:
         faces = not_in_sorted(np.unique(faces), self.known)
         if not len(faces):
             return
-        self.known = np.sort(np.concatenate([self.known, faces]))  # disjoint: the union
+        self.known = merge_sorted(self.known, faces)  # disjoint: the union
         corners, nxt, owner = face_corners(self.fs, faces)
         keys = np.concatenate([self.edge_key, edge_keys(self.fv[corners], self.fv[nxt])])
         fids = np.concatenate([self.edge_face, faces[owner]])
@@ -208,26 +239,27 @@ class Bisection:
         self.nbh = neighbourhood
         self.max_new = int(max_new_verts)
         i64 = np.int64
-        self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64))
+        self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64, 0))
         self.E = Columns(v=((2,), i64), tri=((2,), i64, -1), len=((), float), tgt=((), float), key=((), i64),
-                         alive=((), bool, True), base=((), bool), checked=((), bool, False),
+                         alive=((), bool, True), base=((), bool, False), checked=((), bool, False),
                          marked=((), bool, False))
         self.P = Columns(pos=((3,), float), tgt=((), float), parents=((2,), i64), home=((2,), i64),
                          local=((2, SUPPORT), float))
         self.batches = []
         self.base_keys, self.base_ids = np.zeros(0, i64), np.zeros(0, i64)  # sorted, base edges so far
         self.faces = np.zeros(0, i64)
+        self._faces_sorted = self.faces  # the same, sorted
         self.init_tris = np.zeros(0, i64)
         self.init_min_angle = np.zeros(0)
         self.region = np.zeros(0, i64)
 
     # vertex data for base (id < n) and new (id >= n) vertices
     def pos(self, ids):
-        new = ids >= self.n
-        if not new.any():
-            return rows(self.V, ids)
-        return np.where(new[..., None], rows(self.P.pos, np.maximum(ids - self.n, 0)),
-                        rows(self.V, np.minimum(ids, self.n - 1)))
+        out = rows(self.V, np.minimum(ids, self.n - 1))
+        new = np.flatnonzero(ids >= self.n)
+        if len(new):
+            out[new] = rows(self.P.pos, ids[new] - self.n)
+        return out
 
     def tgt_of(self, ids):
         return np.where(ids >= self.n, self.P.tgt[np.maximum(ids - self.n, 0)],
@@ -240,9 +272,11 @@ class Bisection:
         side = self.P.home.reshape(-1)[j2] != faces
         out = rows(self.P.local.reshape(-1, SUPPORT), j2 + side)
         base = np.flatnonzero(~new)
-        if len(base):
-            out[base] = 0.0
-            out[base, local_corner(self.fv, self.fs, faces[base], ids[base])] = 1.0
+        if len(base):  # one-hot rows, written through the flat view (cheaper than rows)
+            flat, at = out.reshape(-1), SUPPORT * base
+            for s in range(SUPPORT):
+                flat[at + s] = 0.0
+            flat[at + local_corner(self.fv, self.fs, faces[base], ids[base])] = 1.0
         return out
 
     @property
@@ -261,13 +295,13 @@ class Bisection:
         corners, nxt, owner = face_corners(self.fs, faces)
         a, b = self.fv[corners], self.fv[nxt]
         too = lengths(rows(self.V, a), rows(self.V, b)) > np.minimum(self.target[a], self.target[b])
-        self.region = np.unique(faces[owner[too]])
+        self.region = sorted_distinct(faces[owner[too]])  # ``known`` is sorted
         if not len(self.region):  # nothing too long: no vertex to add
             return self
         self._activate(self.region)
         # the faces around the region usually join through the closure one by one; taking the
         # suitable ones in at once is cheaper (a face that receives no vertex is given back)
-        self._activate(np.setdiff1d(self.nbh.known, self.faces), strict=False)
+        self._activate(not_in_sorted(self.nbh.known, self.region), strict=False)
         E = self.E
         fresh = np.flatnonzero(E.view("len") > E.view("tgt"))
         for _ in range(MAX_ROUNDS):
@@ -283,15 +317,13 @@ class Bisection:
             fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(changed[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
 
-    def _new_edges(self, a, b, base, length=None, target=None):
-        """Append the edges ``(a, b)`` (any order) and return their ids; length, target computed if None."""
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        if length is None:
-            length = lengths(self.pos(lo), self.pos(hi))
-        if target is None:
-            target = np.minimum(self.tgt_of(lo), self.tgt_of(hi))
-        return self.E.append(v=np.stack([lo, hi], axis=1), len=length, tgt=target, key=(lo << _SHIFT) | hi,
-                             base=base)  # tri -1, alive, not checked nor marked: the defaults
+    def _new_base_edges(self, lo, hi, base):
+        """Append the edges ``(lo, hi)`` (lo < hi) between base vertices; returns their ids."""
+        values = dict(v=np.stack([lo, hi], axis=1), len=lengths(rows(self.V, lo), rows(self.V, hi)),
+                      tgt=np.minimum(self.target[lo], self.target[hi]), key=(lo << _SHIFT) | hi)
+        if base:
+            values["base"] = True
+        return self.E.append(**values)  # tri -1, alive, not checked nor marked (nor base): the defaults
 
     def _attach(self, edges, tris):
         """Record that triangles ``tris`` use ``edges`` (pairs in a deterministic order)."""
@@ -328,7 +360,7 @@ class Bisection:
             if not len(faces):
                 return
             corners, nxt, owner = face_corners(fs, faces)
-            self.nbh.cover(np.unique(fv[corners]))
+            self.nbh.cover(fv[corners], distinct=False)
             counts, _ = self.nbh.faces_of_edges(edge_keys(fv[corners], fv[nxt]))
             faces = faces[np.bincount(owner, weights=counts > 2, minlength=len(faces)) == 0]
         if not len(faces):
@@ -340,12 +372,11 @@ class Bisection:
                             "only triangles and quads can be refined (triangulate the n-gons first)")
         corners, _, owner = face_corners(fs, faces)
         verts = fv[corners]
-        pairs = np.unique(owner * self.n + verts)
-        if len(pairs) < len(verts):
-            bad = np.flatnonzero(np.bincount(pairs // self.n, minlength=len(faces)) < sizes)[0]
-            raise MeshError(f"face {faces[bad]} uses one vertex twice (degenerate) "
+        repeats = ~_distinct_corners(fv, fs[faces], sizes)
+        if np.any(repeats):
+            raise MeshError(f"face {faces[np.argmax(repeats)]} uses one vertex twice (degenerate) "
                             "where the mesh must be refined")
-        self.nbh.cover(np.unique(verts))
+        self.nbh.cover(verts, distinct=False)
         # triangles of every face in face order: triangles as they are, quads along one diagonal,
         # which is slot 2 of the quad's first triangle and slot 0 of its second
         quad = sizes == 4
@@ -364,27 +395,29 @@ class Bisection:
             raise MeshError(f"face {src[np.argmax(flat)]} is degenerate (zero area) "
                             "where the mesh must be refined")
         self.faces = np.concatenate([self.faces, faces])
+        self._faces_sorted = merge_sorted(self._faces_sorted, np.sort(faces, kind="stable"))
         self.init_tris = np.concatenate([self.init_tris, ntri])
         self.init_min_angle = np.concatenate([self.init_min_angle,
                                               np.minimum.reduceat(polygon_angles(P).min(axis=1), first)])
         is_diag = np.zeros((len(tri), 3), bool)
         is_diag[first[quad], 2] = is_diag[first[quad] + 1, 0] = True
         tri_edge = np.empty((len(tri), 3), np.int64)
-        tri_edge[first[quad], 2] = tri_edge[first[quad] + 1, 0] = self._new_edges(
-            tri[first[quad], 2], tri[first[quad], 0], False)
+        a, b = tri[first[quad], 2], tri[first[quad], 0]
+        tri_edge[first[quad], 2] = tri_edge[first[quad] + 1, 0] = self._new_base_edges(
+            np.minimum(a, b), np.maximum(a, b), False)
         keys = edge_keys(tri[~is_diag], tri[:, [1, 2, 0]][~is_diag])
         at = np.minimum(np.searchsorted(self.base_keys, keys), max(len(self.base_keys) - 1, 0))
         known = self.base_keys[at] == keys if len(self.base_keys) else np.zeros(len(keys), bool)
         ids = np.empty(len(keys), np.int64)
         ids[known] = self.base_ids[at[known]]
-        fresh, inv = np.unique(keys[~known], return_inverse=True)
-        fresh_ids = self._new_edges(*key_vertices(fresh), True)
+        fresh, inv = unique_inverse(keys[~known])
+        fresh_ids = self._new_base_edges(*key_vertices(fresh), True)
         ids[~known] = fresh_ids[inv.reshape(-1)]
         tri_edge[~is_diag] = ids
         all_keys = np.concatenate([self.base_keys, fresh])
-        order = np.argsort(all_keys)
+        order = np.argsort(all_keys, kind="stable")  # two sorted runs of distinct keys
         self.base_keys, self.base_ids = all_keys[order], np.concatenate([self.base_ids, fresh_ids])[order]
-        added = self.T.append(v=tri, e=tri_edge, src=src, best=0)
+        added = self.T.append(v=tri, e=tri_edge, src=src)
         self._attach(tri_edge.reshape(-1), np.repeat(added, 3))
         self._update_best(added)
 
@@ -395,8 +428,7 @@ class Bisection:
         ok = (sizes == 3) | (sizes == 4)
         # corners 0..3 of each face; a triangle repeats its corner 2
         q = fv[np.minimum(fs[faces, None] + np.arange(4), fs[faces + 1, None] - 1)]
-        distinct = (q[:, 0] != q[:, 1]) & (q[:, 1] != q[:, 2]) & (q[:, 2] != q[:, 0])
-        distinct &= (sizes == 3) | ((q[:, 3] != q[:, 0]) & (q[:, 3] != q[:, 1]) & (q[:, 3] != q[:, 2]))
+        distinct = _distinct_corners(fv, fs[faces], sizes)
         P = rows(self.V, q)
         n1 = cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
         n2 = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0])
@@ -424,7 +456,7 @@ class Bisection:
                     lo, hi = E.v[look[np.argmax(counts > 2)]]
                     raise MeshError(f"edge {lo}-{hi} is used by {counts.max()} faces (non-manifold) "
                                     "where the mesh must be refined")
-                self._activate(np.setdiff1d(faces, self.faces))
+                self._activate(not_in_sorted(np.unique(faces), self._faces_sorted))
             tris = rows(E.tri, fresh).reshape(-1)
             fresh = self._unmarked(self._longest(tris[tris >= 0]))
 
@@ -448,32 +480,15 @@ class Bisection:
         """Halve the ``terminal`` edges in all their triangles (one round, conforming)."""
         E, T = self.E, self.T
         p, n = self.P.size, self.n
-        if p + len(terminal) > self.max_new:
+        k = len(terminal)
+        if p + k > self.max_new:
             raise HeadagingError(f"refinement needs more than {self.max_new} new vertices: "
                                  "max_edge is too small for the region")
         self.batches.append(p)
         ev = rows(E.v, terminal)
         lo, hi = ev[:, 0], ev[:, 1]
-        # the new vertex lies in one or two base faces (its homes): its weights over the corners of each
-        et = rows(E.tri, terminal)
-        home = T.src[et]
-        home = np.where(et >= 0, home, home[:, :1])  # a boundary edge: one face, twice
-        k = len(terminal)
-        ends = self.local_weights(np.concatenate([lo, hi, lo, hi]),
-                                  np.concatenate([home[:, 0], home[:, 0], home[:, 1], home[:, 1]]))
-        ends = ends.reshape(2, 2, k, SUPPORT)  # (home side, end, edge, slot)
-        local = (0.5 * (ends[:, 0] + ends[:, 1])).transpose(1, 0, 2)  # (edge, home side, slot)
-        t_lo, t_hi = self.tgt_of(lo), self.tgt_of(hi)
-        mid_pos = 0.5 * (self.pos(lo) + self.pos(hi))
-        mid_of = n + self.P.append(pos=mid_pos, tgt=np.maximum(t_lo, t_hi),
-                                   parents=np.stack([lo, hi], axis=1), home=home, local=local)
-        E.alive[terminal] = E.marked[terminal] = False
-        # each half is half as long (exactly, in floating point) and keeps the target of its old end
-        half_len = 0.5 * E.len[terminal]
-        halves = self._new_edges(np.concatenate([lo, hi]), np.concatenate([mid_of, mid_of]), False,
-                                 np.concatenate([half_len, half_len]), np.concatenate([t_lo, t_hi]))
-        half_lo, half_hi = halves[: len(terminal)], halves[len(terminal):]
         # one (edge, triangle) pair per triangle bisected, in edge order then edge slot order
+        et = rows(E.tri, terminal)
         pair_tri = et.reshape(-1)
         keep = np.flatnonzero(pair_tri >= 0)
         t, j = pair_tri[keep], keep >> 1
@@ -486,33 +501,70 @@ class Bisection:
         tv, te = T.v.reshape(-1), T.e.reshape(-1)
         vi, vj, opp = tv[s0], tv[s1], tv[s2]
         e_next, e_prev = te[s1], te[s2]
+        # the new vertex lies in one or two base faces (its homes): its weights over the corners of each
+        home = T.src[et]
+        home = np.where(et >= 0, home, home[:, :1])  # a boundary edge: one face, twice
+        ends = self.local_weights(np.concatenate([lo, hi, lo, hi]),
+                                  np.concatenate([home[:, 0], home[:, 0], home[:, 1], home[:, 1]]))
+        ends = ends.reshape(2, 2, k, SUPPORT)  # (home side, end, edge, slot)
+        local = (0.5 * (ends[:, 0] + ends[:, 1])).transpose(1, 0, 2)  # (edge, home side, slot)
+        # positions and targets of both ends and of every opposite corner, in one look-up
+        ends_opp = np.concatenate([lo, hi, opp])
+        tgt, X = self.tgt_of(ends_opp), self.pos(ends_opp)
+        t_lo, t_hi = tgt[:k], tgt[k:2 * k]
+        t_mid = np.maximum(t_lo, t_hi)
+        mid_pos = 0.5 * (X[:k] + X[k:2 * k])
+        mid_of = n + self.P.append(pos=mid_pos, tgt=t_mid, parents=ev, home=home, local=local)
+        E.alive[terminal] = E.marked[terminal] = False
+        # new edges, in this order: the half at lo and at hi of every edge (each half is half as long,
+        # exactly in floating point, and keeps the target of its old end), then midpoint-opposite per
+        # pair (the midpoint is the newer vertex, so the pair is (opp, midpoint))
         m = mid_of[j]
+        half_len = 0.5 * E.len[terminal]
+        new_hi = np.concatenate([mid_of, mid_of, m])
+        tgt[2 * k:] = np.minimum(t_mid[j], tgt[2 * k:])
+        first = E.size
+        E.append(v=np.stack([ends_opp, new_hi], axis=1), key=(ends_opp << _SHIFT) | new_hi, tgt=tgt,
+                 len=np.concatenate([half_len, half_len, lengths(rows(mid_pos, j), X[2 * k:])]))
         from_lo = vi == lo[j]
-        e_vi = np.where(from_lo, half_lo[j], half_hi[j])
-        e_vj = np.where(from_lo, half_hi[j], half_lo[j])
-        e_mo = self._new_edges(m, opp, False, lengths(rows(mid_pos, j), self.pos(opp)),
-                               np.minimum(np.maximum(t_lo, t_hi)[j], self.tgt_of(opp)))
-        tv[3 * t], tv[3 * t + 1], tv[3 * t + 2] = vi, m, opp  # column by column: cheaper than rows
-        te[3 * t], te[3 * t + 1], te[3 * t + 2] = e_vi, e_mo, e_prev
+        e_vi = np.where(from_lo, j, j + k) + first
+        e_vj = np.where(from_lo, j + k, j) + first
+        e_mo = np.arange(first + 2 * k, first + 2 * k + len(t), dtype=np.int64)
+        t3 = 3 * t
+        tv[t3], tv[t3 + 1], tv[t3 + 2] = vi, m, opp  # column by column: cheaper than rows
+        te[t3], te[t3 + 1], te[t3 + 2] = e_vi, e_mo, e_prev
         t2 = T.append(v=np.stack([m, vj, opp], axis=1), e=np.stack([e_vj, e_next, e_mo], axis=1),
-                      src=T.src[t], best=0)
-        E.tri[e_next, np.where(E.tri[e_next, 0] == t, 0, 1)] = t2
-        E.tri[e_vi, slot] = t
-        E.tri[e_vj, slot] = t2
-        E.tri[e_mo, 0], E.tri[e_mo, 1] = t, t2
+                      src=T.src[t])
+        # triangles of the edges, through the flat (2 cap,) view
+        et_flat = E.tri.reshape(-1)
+        at = 2 * e_next
+        et_flat[at + (et_flat[at] != t)] = t2
+        et_flat[2 * e_vi + slot] = t
+        et_flat[2 * e_vj + slot] = t2
+        E.tri[first + 2 * k:E.size, 0] = t
+        E.tri[first + 2 * k:E.size, 1] = t2
         changed = np.concatenate([t, t2])
         self._update_best(changed)
-        return changed, np.concatenate([halves, e_mo])
+        return changed, np.arange(first, E.size, dtype=np.int64)
+
+
+def _distinct_corners(fv, start, sizes):
+    """Whether the corners of each triangle or quad (starting at corners ``start``; any other size:
+    its first 4 corners) use distinct vertices."""
+    c0, c1, c2 = fv[start], fv[start + 1], fv[start + 2]
+    c3 = fv[start + np.minimum(sizes - 1, 3)]  # a triangle: its corner 2 again
+    distinct = (c0 != c1) & (c1 != c2) & (c2 != c0)
+    return distinct & ((sizes == 3) | ((c3 != c0) & (c3 != c1) & (c3 != c2)))
 
 
 def local_corner(fv, fs, faces, verts):
     """Position (0..size-1) of vertex ``verts[i]`` among the corners of face ``faces[i]``."""
     start = fs[faces]
-    end = fs[faces + 1]
+    last = fs[faces + 1] - 1
     found = np.zeros(len(faces), np.int64)
     for j in range(1, SUPPORT):
         at = start + j
-        found[(at < end) & (fv[np.minimum(at, end - 1)] == verts)] = j
+        found[(at <= last) & (fv[np.minimum(at, last)] == verts)] = j
     return found
 
 

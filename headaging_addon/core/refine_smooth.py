@@ -59,8 +59,8 @@ def _outer_neighbours(nbh, fv, fs, edges, verts=None):
     mate_hi = np.maximum(partner[:, ::2], partner[:, 1::2])
     opposite = ring.sum(axis=1, keepdims=True) - ring - mate_lo - mate_hi
     g, j = np.nonzero(mate_lo != mate_hi)
-    keys = (centre[g] << np.int64(32)) | ring[g, j]
-    order = np.argsort(keys)
+    keys = (centre[g] << np.int64(32)) | ring[g, j]  # ascending already (centres and rings are sorted)
+    order = np.argsort(keys, kind="stable")  # distinct keys: the same order as any sort, O(n) when sorted
     keys, across = keys[order], opposite[g, j][order]
 
     def lookup(a, b):
@@ -148,7 +148,7 @@ def smooth_weights(bis, n, fv, fs):
         u, v = lw[:, 1] + lw[:, 2], lw[:, 2] + lw[:, 3]
         # the four edge curves of every home quad (once per quad, then per vertex), as directed
         # edges c0->c1, c3->c2, c0->c3, c1->c2 of its corners c0..c3
-        quads, which = _distinct(f, np.sort(bis.faces))  # as np.unique(f, return_inverse=True)
+        quads, which = _distinct(f, np.sort(bis.faces, kind="stable"))  # as np.unique(f, return_inverse=True)
         cq = fv[fs[quads, None] + np.arange(4)]
         ends_q = cq[:, [0, 1, 3, 2, 0, 3, 1, 2]].reshape(-1, 4, 2)  # (Q, 4 curves, 2)
         out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2), np.unique(cq))
