@@ -20,6 +20,7 @@ from headaging_addon.blender import wrinkle_service as ws
 from headaging_addon.blender.wrinkle_props import DEFAULT_DEPTH_M, DEFAULT_TAPER_M, DEFAULT_WIDTH_M
 from headaging_addon.core import mesh as cmesh
 from headaging_addon.core import refine
+from headaging_addon.core.errors import HeadagingError
 from headaging_addon.core.objfile import read_obj
 from headaging_addon.core.wrinkles import displacement_normals
 
@@ -306,6 +307,7 @@ def test_records_of_every_format_load(fresh_blend, hm08_dir):
     text = obj.headaging_wrinkles.record
     record = ws.aging_record(obj)
     assert '"<f2"' in text or '"<f4"' in text  # dyadic refinement weights: float16/32 hold them exactly
+    assert '"codec":"zlib"' in text and len(text) < 0.5 * len(_old_style_text(record))  # deflated
     assert ws.decode_record(_old_style_text(record)) == record
     assert ws.decode_record(json.dumps(record)) == record  # plain JSON (the first format)
     arrays = ws.decode_record(text, arrays=True)
@@ -315,6 +317,8 @@ def test_records_of_every_format_load(fresh_blend, hm08_dir):
         plan = ws.load_aging(source).plan
         np.testing.assert_array_equal(plan.face_verts, plan_of(obj).face_verts)
         assert (plan.corner_weights != plan_of(obj).corner_weights).nnz == 0
+    with pytest.raises(HeadagingError, match="unknown codec 'zstd'"):
+        ws.decode_record(text.replace('"codec":"zlib"', '"codec":"zstd"', 1))
     # a wrinkle name that looks like the encoder's placeholder does not confuse it
     record["wrinkles"][0]["name"] = ws._BLOB + "0" + ws._BLOB
     assert ws.decode_record(ws.encode_record(record)) == record
