@@ -266,10 +266,11 @@ class _Projector:
         self.surface = surface
         self.store_ids = np.zeros(0, np.int64)  # sorted face ids of the store
         self.store = np.zeros((15, 0, 1))  # (15, faces, fan triangles): rows A, B, C, B - A, C - A
-        self.store_centre = np.zeros((0, 3))  # centroid of every store face
+        self.store_N = np.zeros((0, 3))  # plane (_face_planes) of every store face
+        self.store_centre = np.zeros((0, 3))
         self.known = np.zeros(0, np.int64)  # sorted face ids that have a ring
         self.ring = np.zeros((0, 1), np.int64)  # (known, K) store rows of the ring
-        self.N = np.zeros((0, 3))
+        self.N = np.zeros((0, 3))  # planes of the known faces
         self.centre = np.zeros((0, 3))
 
     def _rows_of(self, faces):
@@ -286,53 +287,61 @@ class _Projector:
         return np.searchsorted(self.known, faces)
 
     def _add_to_store(self, faces):
+        """Add the sorted new ``faces`` to the store."""
         surface = self.surface
-        T, owner = _s.fan_triangles(surface, faces)
-        counts = np.bincount(owner, minlength=len(faces))
-        nt = max(self.store.shape[2], int(counts.max()))
-        j = np.arange(nt)[None, :]
-        take = (np.cumsum(counts) - counts)[:, None] + np.minimum(j, counts[:, None] - 1)
-        cols = np.empty((15, len(T)))  # rows A, B, C, B - A, C - A of every triangle
-        for i in range(3):
-            cols[3 * i : 3 * i + 3] = np.take(surface.V, T[:, i], axis=0).T
-        np.subtract(cols[3:9], np.concatenate([cols[0:3], cols[0:3]]), out=cols[9:15])
-        tri = np.take(cols, take, axis=1)
+        tri = _fan_columns(surface, faces)
+        N, centre = _face_planes(surface, faces)
         store = self.store
+        nt = max(store.shape[2], tri.shape[2])
         if nt > store.shape[2]:
             store = np.concatenate([store, np.repeat(store[:, :, -1:], nt - store.shape[2], axis=2)], axis=2)
+        if nt > tri.shape[2]:
+            tri = np.concatenate([tri, np.repeat(tri[:, :, -1:], nt - tri.shape[2], axis=2)], axis=2)
+        if not len(self.store_ids):
+            self.store_ids, self.store, self.store_N, self.store_centre = faces, tri, N, centre
+            return
         ids = np.concatenate([self.store_ids, faces])
         order = np.argsort(ids, kind="stable")
         inverse = np.empty_like(order)
         inverse[order] = np.arange(len(order))
         self.store_ids = ids[order]
-        self.store_centre = np.concatenate([self.store_centre, _face_planes(surface, faces)[1]])[order]
+        self.store_N = np.concatenate([self.store_N, N])[order]
+        self.store_centre = np.concatenate([self.store_centre, centre])[order]
         self.store = np.ascontiguousarray(np.concatenate([store, tri], axis=1)[:, order])  # (take needs it)
         self.ring = inverse[self.ring]
 
     def _grow(self, miss):
         surface = self.surface
+        nf = len(surface.face_starts)
         rows = miss
-        for _ in range(self.prefetch_rings):  # grow ahead: the points walk on across the faces
-            rows = _s.faces_around(surface, _s.unique_ints(_s.face_corners(surface, rows)[1], surface.n))
+        if self.prefetch_rings:  # grow ahead: the points walk on across the faces
+            verts = _distinct(surface, _padded_corners(surface, miss).ravel())
+            for _ in range(self.prefetch_rings - 1):
+                faces = _padded_faces_of(surface, verts).ravel()
+                verts = _distinct(surface, _padded_corners(surface, faces).ravel())
+            rows = _s.unique_ints(_padded_faces_of(surface, verts).ravel(), nf)
         rows = _not_in_sorted(rows, self.known)
-        owner, cand = _s.faces_near_faces(surface, rows)
-        need = _not_in_sorted(_s.unique_ints(cand, len(surface.face_starts)), self.store_ids)
+        ring = _rings(surface, rows)
+        near = _padded_faces_of(surface, _distinct(surface, _padded_corners(surface, rows).ravel()))
+        need = _not_in_sorted(_s.unique_ints(near.ravel(), nf), self.store_ids)  # the faces of the rings
         if len(need):
             self._add_to_store(need)
-        srow = np.searchsorted(self.store_ids, cand)
-        counts = np.bincount(owner, minlength=len(rows))
-        K = max(self.ring.shape[1], int(counts.max()))
-        j = np.arange(K)[None, :]
-        starts = np.cumsum(counts) - counts
-        add = srow[starts[:, None] + np.where(j < counts[:, None], j, 0)]
-        ring = self.ring
-        if K > ring.shape[1]:
-            ring = np.concatenate([ring, np.repeat(ring[:, :1], K - ring.shape[1], axis=1)], axis=1)
-        N, centre = _face_planes(surface, rows)
+        add = np.searchsorted(self.store_ids, ring)
+        at = np.searchsorted(self.store_ids, rows)  # (each face is in its own ring)
+        N, centre = np.take(self.store_N, at, axis=0), np.take(self.store_centre, at, axis=0)
+        old = self.ring
+        K = max(old.shape[1], add.shape[1])
+        if K > old.shape[1]:
+            old = np.concatenate([old, np.repeat(old[:, :1], K - old.shape[1], axis=1)], axis=1)
+        if K > add.shape[1]:
+            add = np.concatenate([add, np.repeat(add[:, :1], K - add.shape[1], axis=1)], axis=1)
+        if not len(self.known):
+            self.known, self.ring, self.N, self.centre = rows, add, N, centre
+            return
         allf = np.concatenate([self.known, rows])
         order = np.argsort(allf, kind="stable")
         self.known = allf[order]
-        self.ring = np.concatenate([ring, add])[order]
+        self.ring = np.concatenate([old, add])[order]
         self.N = np.concatenate([self.N, N])[order]
         self.centre = np.concatenate([self.centre, centre])[order]
 
@@ -394,6 +403,71 @@ class _Projector:
         return Q, f
 
 
+def _padded_corners(surface, faces):
+    """(f, c) vertex ids of the corners of ``faces`` in order (c the largest face size), the
+    rows of smaller faces padded with their last corner."""
+    fs = surface.face_starts
+    start = np.take(fs, faces)
+    size = np.take(fs, faces + 1) - start
+    j = np.minimum(np.arange(int(size.max()) if len(faces) else 0), size[:, None] - 1)
+    return np.take(surface.face_verts, start[:, None] + j)
+
+
+def _padded_faces_of(surface, verts):
+    """(v, k) the faces around each of ``verts`` (k the largest count), padded with the last one."""
+    ip = surface.vf_indptr
+    start = np.take(ip, verts)
+    count = np.take(ip, verts + 1) - start
+    j = np.minimum(np.arange(int(count.max()) if len(verts) else 0), count[:, None] - 1)
+    return np.take(surface.vf_faces, start[:, None] + j)
+
+
+def _distinct(surface, verts):
+    """The distinct vertex ids of ``verts`` (in no particular order), found with the surface's
+    scratch array instead of a sort: each id keeps the one position its mark ends up with."""
+    mark = surface.scratch()
+    i = np.arange(len(verts))
+    mark[verts] = i
+    out = verts[np.take(mark, verts) == i]
+    mark[out] = -1
+    return out
+
+
+def _rings(surface, faces):
+    """(f, K) for each of ``faces`` the faces sharing a vertex with it, sorted, each row padded
+    with its first (smallest) entry: the candidates of :func:`.surface.faces_near_faces` as a
+    table. Sorted row by row (short rows), not as one long key array: a first sort puts the
+    repeats side by side, a second one moves them (marked as the largest integer) to the end."""
+    cand = _padded_faces_of(surface, _padded_corners(surface, faces).ravel()).reshape(len(faces), -1)
+    cand.sort(axis=1)
+    repeat = np.zeros(cand.shape, bool)
+    np.equal(cand[:, 1:], cand[:, :-1], out=repeat[:, 1:])
+    last = np.iinfo(np.int64).max
+    cand[repeat] = last
+    cand.sort(axis=1)
+    K = max(int(np.count_nonzero((cand != last).any(axis=0))), 1)
+    out = cand[:, :K]
+    return np.where(out == last, out[:, :1], out)
+
+
+def _fan_columns(surface, faces):
+    """(15, f, t): the rows A, B, C, B - A, C - A (x, y, z each) of the fan triangles
+    ``(c0, c_j+1, c_j+2)`` of each face (t the most a face has), smaller faces padded with
+    copies of their last triangle: the store layout of :class:`_Projector`."""
+    corners = _padded_corners(surface, faces)
+    size = np.take(surface.face_starts, faces + 1) - np.take(surface.face_starts, faces)
+    nt = max(corners.shape[1] - 2, 1)
+    j = np.minimum(np.arange(nt), size[:, None] - 3)  # (f, t) triangle of each slot
+    flat = (np.arange(len(faces)) * corners.shape[1])[:, None] + j
+    V = surface.V
+    out = np.empty((15, len(faces), nt))
+    out[0:3] = np.take(V, corners[:, 0], axis=0).T[:, :, None]
+    out[3:6] = np.take(V, np.take(corners, flat + 1), axis=0).transpose(2, 0, 1)
+    out[6:9] = np.take(V, np.take(corners, flat + 2), axis=0).transpose(2, 0, 1)
+    np.subtract(out[3:9], np.concatenate([out[0:3], out[0:3]]), out=out[9:15])
+    return out
+
+
 def _not_in_sorted(x, known):
     """The entries of ``x`` not in the sorted array ``known`` (``x[~np.isin(x, known)]``, by
     searchsorted: np.isin sorts both again)."""
@@ -409,18 +483,30 @@ def _project(surface, P, faces, walks=10, projector=None):
 
 
 def _face_planes(surface, faces):
-    """Unit normal (Newell) and centroid of every face in ``faces``: two (f, 3) arrays."""
-    owner, corner, nxt = _s.face_corner_ids(surface, faces)
-    V, fv = surface.V, surface.face_verts
-    # coordinate rows of one np.take per corner end: the same products, sums and norms as
-    # np.cross and np.linalg.norm on (k, 3) rows
-    A = np.take(V, np.take(fv, corner), axis=0).T
-    B = np.take(V, np.take(fv, nxt), axis=0).T
-    f = len(faces)
-    cnt = np.bincount(owner, minlength=f)[:, None]
-    centre = np.stack([np.bincount(owner, A[i], minlength=f) for i in range(3)], 1) / cnt
-    cr = (A[1] * B[2] - A[2] * B[1], A[2] * B[0] - A[0] * B[2], A[0] * B[1] - A[1] * B[0])
-    N = np.stack([np.bincount(owner, c, minlength=f) for c in cr], 1)
+    """Unit normal (Newell) and centroid of every face in ``faces``: two (f, 3) arrays.
+
+    Corner by corner on a table of the faces' corners (padding adds exact zeros): the centroid
+    sums ``((0 + x0) + x1) + ...`` and Newell's sum of the cross products of each corner with
+    the next in corner order, the sums of one ``np.bincount`` per coordinate over the corners."""
+    faces = np.asarray(faces, dtype=np.int64)
+    corners = _padded_corners(surface, faces)
+    size = np.take(surface.face_starts, faces + 1) - np.take(surface.face_starts, faces)
+    c = corners.shape[1]
+    j = np.arange(c)
+    real = j < size[:, None]
+    nxt = np.where(j + 1 < size[:, None], j + 1, np.where(real, 0, j))  # padding: itself (zero product)
+    V = surface.V
+    A = np.take(V, corners, axis=0).transpose(2, 1, 0)  # (3, c, f)
+    B = np.take(V, np.take_along_axis(corners, nxt, axis=1), axis=0).transpose(2, 1, 0)
+    cr = np.stack([A[1] * B[2] - A[2] * B[1], A[2] * B[0] - A[0] * B[2], A[0] * B[1] - A[1] * B[0]])
+    if not real.all():
+        A = np.where(real.T, A, 0.0)
+    centre, N = A[:, 0] + 0.0, cr[:, 0] + 0.0  # (0 + x0: as bincount starts)
+    for k in range(1, c):
+        centre += A[:, k]
+        N += cr[:, k]
+    centre = (centre / size).T
+    N = np.ascontiguousarray(N.T)
     N /= np.maximum(_s.row_norms(N)[:, None], 1e-300)
     return N, centre
 
