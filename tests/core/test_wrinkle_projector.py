@@ -35,7 +35,21 @@ class DirectProjector:
         return Q, f
 
     def planes(self, faces):
-        return wp._face_planes(self.surface, np.asarray(faces, dtype=np.int64))
+        return reference_face_planes(self.surface, np.asarray(faces, dtype=np.int64))
+
+
+def reference_face_planes(surface, faces):
+    """Newell normals and centroids summed corner by corner with np.bincount."""
+    owner, corner, nxt = wp._s.face_corner_ids(surface, faces)
+    A = surface.V[surface.face_verts[corner]].T
+    B = surface.V[surface.face_verts[nxt]].T
+    f = len(faces)
+    centre = np.stack([np.bincount(owner, A[i], minlength=f) for i in range(3)], 1)
+    centre /= np.bincount(owner, minlength=f)[:, None]
+    cr = (A[1] * B[2] - A[2] * B[1], A[2] * B[0] - A[0] * B[2], A[0] * B[1] - A[1] * B[0])
+    N = np.stack([np.bincount(owner, c, minlength=f) for c in cr], 1)
+    N /= np.maximum(np.linalg.norm(N, axis=1)[:, None], 1e-300)
+    return N, centre
 
 
 def mixed_grid(n=30, amp=1.5):
@@ -92,6 +106,23 @@ def test_projection_matches_the_direct_search_while_the_tables_grow():
         grown.append(len(proj.known))
     assert grown[-1] > grown[0]  # the test did exercise the growth
     assert proj.store.shape[2] == 2  # faces with one and with two fan triangles in one store
+
+
+def test_face_planes_are_the_bincount_sums_bit_for_bit():
+    """Triangles, quads and pentagons in one mesh (padded corner tables)."""
+    V, fv, fs = mixed_grid(8)
+    n = len(V)
+    rng = np.random.default_rng(4)
+    V = np.concatenate([V, rng.normal(size=(10, 3))])
+    fv = np.concatenate([fv, n + np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 9])])
+    fs = np.concatenate([fs, [fs[-1] + 5, fs[-1] + 10]])  # two pentagons
+    surf = prepare_surface(V, fv, fs)
+    faces = np.concatenate([np.arange(len(fs) - 1), [len(fs) - 2, 3, 0]])
+    N1, C1 = wp._face_planes(surf, faces)
+    N0, C0 = reference_face_planes(surf, faces)
+    assert set(np.diff(fs)) == {3, 4, 5}
+    np.testing.assert_array_equal(N1, N0)
+    np.testing.assert_array_equal(C1, C0)
 
 
 def test_vertex_on_a_shared_corner_keeps_the_direct_tie_break():
@@ -205,7 +236,7 @@ def test_centroid_walk_starts_the_exact_walk_where_it_ends():
     ends = proj.descend(P, start)
     assert (ends != start).mean() > 0.5  # most points did walk
     owner, cand = faces_near_faces(surf, ends)
-    C = wp._face_planes(surf, cand)[1]
+    C = reference_face_planes(surf, cand)[1]
     dist = np.linalg.norm(C - P[owner], axis=1)
     nearest = np.array([cand[owner == i][np.argmin(dist[owner == i])] for i in range(len(P))])
     np.testing.assert_array_equal(ends, nearest)
