@@ -86,6 +86,7 @@ from .errors import HeadagingError, MeshError, TopologyMismatch
 from .mesh import check_faces
 
 FORMAT = "headaging.refinement_plan"
+_INT32_MAX = np.iinfo(np.int32).max
 VERSION = 1
 
 
@@ -371,8 +372,8 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
         key = key.astype(np.int16)
     rows = rows[np.argsort(key, kind="stable")]
     tri, source = rb.rows(bis.T.view("v"), rows), bis.T.view("src")[rows]
-    W = refine_smooth.smooth_weights(bis, n, fv, fs) if smooth else _weights(bis, n, fv, fs)
-    corner_w = _corner_weights(bis, tri, source, fv, fs)
+    W = refine_smooth.smooth_weights(bis, n, fv, fs, faces) if smooth else _weights(bis, n, fv, fs)
+    corner_w = _corner_weights(bis, tri, rows, source, fv, fs)
     edges = rb.rows(bis.T.view("e"), rows)
     L = bis.E.len[edges]
     lo01, hi01 = np.minimum(L[:, 0], L[:, 1]), np.maximum(L[:, 0], L[:, 1])
@@ -413,13 +414,14 @@ def _min_corner_angle(V, fv, fs, faces):
     for s in (3, 4):
         sel = faces[sizes == s]
         if len(sel):
-            worst = min(worst, float(rb.polygon_angles(rb.rows(V, fv[fs[sel, None] + np.arange(s)])).min()))
+            corners = rb.rows(V, fv[fs[sel, None] + np.arange(s)])
+            worst = min(worst, float(np.degrees(rb.polygon_angles(corners, radians=True).min())))
     return worst
 
 
 def _weights(bis, n, fv, fs):
     """(p, n) CSR of the new vertices over base vertices, from their weights in their first home face."""
-    local = bis.P.view("local")[:, 0]
+    local = bis.local[:, 0]
     home = bis.P.view("home")[:, 0]
     size = fs[home + 1] - fs[home]
     slots = np.arange(rb.SUPPORT)
@@ -427,25 +429,33 @@ def _weights(bis, n, fv, fs):
     used = local > 0
     indptr = np.zeros(len(local) + 1, np.int64)
     np.cumsum(used.sum(axis=1), out=indptr[1:])
-    out = sparse.csr_matrix((local[used], verts[used], indptr), shape=(len(local), n))
+    out = csr_matrix(local[used], verts[used], indptr, (len(local), n))
     out.sort_indices()
     return out
 
 
-def _corner_weights(bis, tri, source, fv, fs):
+def _corner_weights(bis, tri, rows, source, fv, fs):
     """(3t, k) CSR: every corner of the added triangles over the corners of its source face.
 
     Each new vertex carries its weights over the corners of the one or two base faces it lies in,
     so a corner takes those of its own face (a vertex on a UV seam gets each side's UVs).
     """
-    face = np.repeat(source, 3)
-    local = bis.local_weights(tri.reshape(-1), face)
-    used = np.flatnonzero(local.reshape(-1) > 0)  # row-major: rows in order, slots ascending
+    local = bis.local_weights(tri.reshape(-1), np.repeat(source, 3), rb.rows(bis.T.place, rows).reshape(-1))
+    flat = local.reshape(-1)
+    used = np.flatnonzero(flat > 0)  # row-major: rows in order, slots ascending
     row = used // rb.SUPPORT
     indptr = np.zeros(len(local) + 1, np.int64)
     np.cumsum(np.bincount(row, minlength=len(local)), out=indptr[1:])
-    corner = fs[face[row]] + (used - rb.SUPPORT * row)
-    return sparse.csr_matrix((local.reshape(-1)[used], corner, indptr), shape=(len(local), len(fv)))
+    corner = np.repeat(fs[source], 3)[row] + (used - rb.SUPPORT * row)
+    return csr_matrix(flat[used], corner, indptr, (len(local), len(fv)))
+
+
+def csr_matrix(data, indices, indptr, shape):
+    """``scipy.sparse.csr_matrix((data, indices, indptr), shape)``, with the int32 index arrays scipy
+    would choose made here (scipy's own check and cast cost several times more)."""
+    if max(shape) <= _INT32_MAX and len(data) <= _INT32_MAX:
+        indices, indptr = indices.astype(np.int32), indptr.astype(np.int32)
+    return sparse.csr_matrix((data, indices, indptr), shape=shape)
 
 
 def check_topology(plan, n_verts, face_verts, face_starts):

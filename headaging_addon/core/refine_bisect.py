@@ -114,13 +114,16 @@ def norm(u):
     return np.sqrt(u[..., 0] * u[..., 0] + u[..., 1] * u[..., 1] + u[..., 2] * u[..., 2])
 
 
-def polygon_angles(P):
-    """Interior corner angles in degrees of polygons with one corner count, ``P`` (m, s, 3) -> (m, s)."""
+def polygon_angles(P, radians=False):
+    """Interior corner angles in degrees (or radians) of polygons with one corner count, ``P`` (m, s, 3)
+    -> (m, s). (``np.degrees`` is monotone, so the smallest angle in degrees is ``np.degrees`` of the
+    smallest in radians, exactly.)"""
     s = P.shape[1]
     u = np.take(P, (np.arange(s) + 1) % s, axis=1) - P  # to the next corner (np.roll is slower)
     w = np.take(P, (np.arange(s) - 1) % s, axis=1) - P
     dot = u[..., 0] * w[..., 0] + u[..., 1] * w[..., 1] + u[..., 2] * w[..., 2]
-    return np.degrees(np.arctan2(norm(cross(u, w)), dot))
+    angles = np.arctan2(norm(cross(u, w)), dot)
+    return angles if radians else np.degrees(angles)
 
 
 class Neighbourhood:
@@ -181,37 +184,36 @@ class Neighbourhood:
 class Columns:
     """Growable columns of equal length (amortised O(1) appends); ``size`` rows are in use.
 
-    A column given a default (``name=(row shape, dtype, default)``) holds it in every row not yet
-    in use, so :meth:`append` may leave it out. Rows past ``size`` are never written otherwise.
+    A column given a default (``name=(row shape, dtype, default)``) may be left out of
+    :meth:`append`: the appended rows then hold the default. Rows past ``size`` hold no data.
     """
 
     def __init__(self, **spec):  # name -> (row shape, dtype) or (row shape, dtype, default)
         self._spec = {name: (s[0], s[1], s[2] if len(s) > 2 else None) for name, s in spec.items()}
+        self._defaults = [(name, s[2]) for name, s in self._spec.items() if s[2] is not None]
         self.size = 0
-        for name, (shape, dtype, default) in self._spec.items():
-            setattr(self, name, self._blank((4096,) + shape, dtype, default))
-
-    @staticmethod
-    def _blank(shape, dtype, default):
-        return np.empty(shape, dtype) if default is None else np.full(shape, default, dtype)
+        for name, (shape, dtype, _) in self._spec.items():
+            setattr(self, name, np.empty((4096,) + shape, dtype))
 
     def append(self, **values):
         """Append rows (values for every column without a default); returns their indices."""
         k = len(next(iter(values.values())))
-        need = self.size + k
+        start, need = self.size, self.size + k
         cap = len(getattr(self, next(iter(self._spec))))
         if need > cap:
             cap = max(need, 4 * cap)  # few regrowths: each copies every column
-            for name, (_, _, default) in self._spec.items():
+            for name in self._spec:
                 old = getattr(self, name)
-                grown = self._blank((cap,) + old.shape[1:], old.dtype, default)
-                grown[: self.size] = old[: self.size]
+                grown = np.empty((cap,) + old.shape[1:], old.dtype)  # pages are touched only when written
+                grown[:start] = old[:start]
                 setattr(self, name, grown)
         for name, value in values.items():
-            getattr(self, name)[self.size:need] = value
-        ids = np.arange(self.size, need, dtype=np.int64)
+            getattr(self, name)[start:need] = value
+        for name, default in self._defaults:
+            if name not in values:
+                getattr(self, name)[start:need] = default
         self.size = need
-        return ids
+        return np.arange(start, need, dtype=np.int64)
 
     def view(self, name):
         return getattr(self, name)[: self.size]
@@ -221,13 +223,15 @@ class Bisection:
     """Conforming longest-edge bisection of the faces around finite targets.
 
     ``T`` holds triangles: ``v`` (3 global vertex ids, source winding), ``e`` (id of edge
-    ``(v[i], v[i+1])`` per slot), ``src`` (base face), ``best`` (slot of the longest edge).
+    ``(v[i], v[i+1])`` per slot), ``src`` (base face), ``best`` (slot of the longest edge), ``place``
+    (per slot: a base vertex's corner place 0..3 in ``src``; -1 for a new vertex).
     ``E`` holds edges: ``v`` (lo, hi), ``tri`` (up to two triangles, -1 = none), ``len``, ``tgt``,
     ``key``, ``alive`` (not yet halved), ``base`` (an edge of a base face, not a quad diagonal or a
     half), ``checked`` (its faces in the base mesh were looked up) and ``marked``. ``P`` holds new
     vertices: ``pos``, ``tgt``, ``parents`` (the edge each one halves), ``home`` (the one or two
-    base faces it lies in) and ``local`` (its weights over the corners of each home face; dyadic,
-    exact). After :meth:`run`: ``batches``
+    base faces it lies in); ``W`` the weights of vertices over the corners of a base face holding
+    them: rows 0..3 one-hot (a base vertex at that corner place), then rows ``SUPPORT + 2 j + s``:
+    new vertex ``j`` in its home face ``s`` (dyadic, exact; :attr:`local`). After :meth:`run`: ``batches``
     (first new vertex of every round), ``faces``/``init_tris``/``init_min_angle`` per activated face
     (activation order), ``region`` (the faces that had a too-long edge).
     """
@@ -239,12 +243,13 @@ class Bisection:
         self.nbh = neighbourhood
         self.max_new = int(max_new_verts)
         i64 = np.int64
-        self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64, 0))
+        self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64, 0), place=((3,), i64))
         self.E = Columns(v=((2,), i64), tri=((2,), i64, -1), len=((), float), tgt=((), float), key=((), i64),
                          alive=((), bool, True), base=((), bool, False), checked=((), bool, False),
                          marked=((), bool, False))
-        self.P = Columns(pos=((3,), float), tgt=((), float), parents=((2,), i64), home=((2,), i64),
-                         local=((2, SUPPORT), float))
+        self.P = Columns(pos=((3,), float), tgt=((), float), parents=((2,), i64), home=((2,), i64))
+        self.W = Columns(w=((SUPPORT,), float))
+        self.W.append(w=np.eye(SUPPORT))
         self.batches = []
         self.base_keys, self.base_ids = np.zeros(0, i64), np.zeros(0, i64)  # sorted, base edges so far
         self.faces = np.zeros(0, i64)
@@ -265,19 +270,18 @@ class Bisection:
         return np.where(ids >= self.n, self.P.tgt[np.maximum(ids - self.n, 0)],
                         self.target[np.minimum(ids, self.n - 1)])
 
-    def local_weights(self, ids, faces):
-        """Weights (k, SUPPORT) of vertices ``ids`` over the corners of base faces ``faces`` holding them."""
-        new = ids >= self.n
-        j2 = 2 * np.maximum(ids - self.n, 0)  # rows of the (2 cap, ...) flat views below
-        side = self.P.home.reshape(-1)[j2] != faces
-        out = rows(self.P.local.reshape(-1, SUPPORT), j2 + side)
-        base = np.flatnonzero(~new)
-        if len(base):  # one-hot rows, written through the flat view (cheaper than rows)
-            flat, at = out.reshape(-1), SUPPORT * base
-            for s in range(SUPPORT):
-                flat[at + s] = 0.0
-            flat[at + local_corner(self.fv, self.fs, faces[base], ids[base])] = 1.0
-        return out
+    def local_weights(self, ids, faces, places):
+        """Weights (k, SUPPORT) of vertices ``ids`` over the corners of base faces ``faces`` holding them;
+        ``places``: the corner place of each base vertex there (ignored for new vertices)."""
+        j2 = 2 * (ids - self.n)  # new vertex j: rows 2 j, 2 j + 1 of the home table
+        new = j2 >= 0
+        side = self.P.home.reshape(-1)[np.maximum(j2, 0)] != faces
+        return rows(self.W.w, np.where(new, SUPPORT + j2 + side, places))
+
+    @property
+    def local(self):
+        """(p, 2, SUPPORT) weights of every new vertex over the corners of each of its home faces."""
+        return self.W.view("w")[SUPPORT:].reshape(-1, 2, SUPPORT)
 
     @property
     def parents(self):
@@ -382,10 +386,11 @@ class Bisection:
         quad = sizes == 4
         ntri = np.where(quad, 2, 1)
         first = np.cumsum(ntri) - ntri
-        tri = np.empty((int(ntri.sum()), 3), np.int64)
+        place = np.empty((int(ntri.sum()), 3), np.int64)  # each triangle corner's place in its face
+        place[first[~quad]] = np.arange(3)
         st = fs[faces]
-        tri[first[~quad]] = fv[st[~quad, None] + np.arange(3)]
-        tri[first[quad]], tri[first[quad] + 1] = _split_quads(self.V, fv[st[quad, None] + np.arange(4)])
+        place[first[quad]], place[first[quad] + 1] = _split_quads(self.V, fv[st[quad, None] + np.arange(4)])
+        tri = fv[np.repeat(st, ntri)[:, None] + place]
         src = np.repeat(faces, ntri)
         P = rows(self.V, tri)
         edge = lengths(P, np.take(P, [1, 2, 0], axis=1)).max(axis=1)
@@ -397,8 +402,8 @@ class Bisection:
         self.faces = np.concatenate([self.faces, faces])
         self._faces_sorted = merge_sorted(self._faces_sorted, np.sort(faces, kind="stable"))
         self.init_tris = np.concatenate([self.init_tris, ntri])
-        self.init_min_angle = np.concatenate([self.init_min_angle,
-                                              np.minimum.reduceat(polygon_angles(P).min(axis=1), first)])
+        smallest = np.minimum.reduceat(polygon_angles(P, radians=True).min(axis=1), first)
+        self.init_min_angle = np.concatenate([self.init_min_angle, np.degrees(smallest)])
         is_diag = np.zeros((len(tri), 3), bool)
         is_diag[first[quad], 2] = is_diag[first[quad] + 1, 0] = True
         tri_edge = np.empty((len(tri), 3), np.int64)
@@ -417,7 +422,7 @@ class Bisection:
         all_keys = np.concatenate([self.base_keys, fresh])
         order = np.argsort(all_keys, kind="stable")  # two sorted runs of distinct keys
         self.base_keys, self.base_ids = all_keys[order], np.concatenate([self.base_ids, fresh_ids])[order]
-        added = self.T.append(v=tri, e=tri_edge, src=src)
+        added = self.T.append(v=tri, e=tri_edge, src=src, place=place)
         self._attach(tri_edge.reshape(-1), np.repeat(added, 3))
         self._update_best(added)
 
@@ -498,23 +503,31 @@ class Bisection:
         s0 = 3 * t + i
         s1 = s0 + _STEP1[i]
         s2 = s0 + _STEP2[i]
-        tv, te = T.v.reshape(-1), T.e.reshape(-1)
+        tv, te, tp = T.v.reshape(-1), T.e.reshape(-1), T.place.reshape(-1)
         vi, vj, opp = tv[s0], tv[s1], tv[s2]
         e_next, e_prev = te[s1], te[s2]
-        # the new vertex lies in one or two base faces (its homes): its weights over the corners of each
-        home = T.src[et]
-        home = np.where(et >= 0, home, home[:, :1])  # a boundary edge: one face, twice
-        ends = self.local_weights(np.concatenate([lo, hi, lo, hi]),
-                                  np.concatenate([home[:, 0], home[:, 0], home[:, 1], home[:, 1]]))
-        ends = ends.reshape(2, 2, k, SUPPORT)  # (home side, end, edge, slot)
-        local = (0.5 * (ends[:, 0] + ends[:, 1])).transpose(1, 0, 2)  # (edge, home side, slot)
+        p_i, p_j, p_opp = tp[s0], tp[s1], tp[s2]
+        # the new vertex lies in one or two base faces (its homes: those of the edge's triangles; a
+        # boundary edge: one face, twice); its weights over the corners of each are the mean of its
+        # ends' there (IEEE + commutes: the same from either end)
+        src = T.src[t]
+        npair = len(t)
+        ends = self.local_weights(np.concatenate([vi, vj]), np.concatenate([src, src]),
+                                  np.concatenate([p_i, p_j]))
+        mean = 0.5 * (ends[:npair] + ends[npair:])
+        side = np.empty((k, 2), np.int64)  # the pair of each edge's home side
+        side[:, 0] = side[:, 1] = np.flatnonzero(slot == 0)  # every edge has a triangle in slot 0
+        second = np.flatnonzero(slot)
+        side[j[second], 1] = second
+        home = src[side]
+        self.W.append(w=rows(mean, side.reshape(-1)))
         # positions and targets of both ends and of every opposite corner, in one look-up
         ends_opp = np.concatenate([lo, hi, opp])
         tgt, X = self.tgt_of(ends_opp), self.pos(ends_opp)
         t_lo, t_hi = tgt[:k], tgt[k:2 * k]
         t_mid = np.maximum(t_lo, t_hi)
         mid_pos = 0.5 * (X[:k] + X[k:2 * k])
-        mid_of = n + self.P.append(pos=mid_pos, tgt=t_mid, parents=ev, home=home, local=local)
+        mid_of = n + self.P.append(pos=mid_pos, tgt=t_mid, parents=ev, home=home)
         E.alive[terminal] = E.marked[terminal] = False
         # new edges, in this order: the half at lo and at hi of every edge (each half is half as long,
         # exactly in floating point, and keeps the target of its old end), then midpoint-opposite per
@@ -533,8 +546,12 @@ class Bisection:
         t3 = 3 * t
         tv[t3], tv[t3 + 1], tv[t3 + 2] = vi, m, opp  # column by column: cheaper than rows
         te[t3], te[t3 + 1], te[t3 + 2] = e_vi, e_mo, e_prev
+        tp[t3 + 1] = -1  # places: vi and opp keep theirs
+        tp[t3], tp[t3 + 2] = p_i, p_opp
+        new_place = np.empty((npair, 3), np.int64)
+        new_place[:, 0], new_place[:, 1], new_place[:, 2] = -1, p_j, p_opp
         t2 = T.append(v=np.stack([m, vj, opp], axis=1), e=np.stack([e_vj, e_next, e_mo], axis=1),
-                      src=T.src[t])
+                      src=src, place=new_place)
         # triangles of the edges, through the flat (2 cap,) view
         et_flat = E.tri.reshape(-1)
         at = 2 * e_next
@@ -557,19 +574,14 @@ def _distinct_corners(fv, start, sizes):
     return distinct & ((sizes == 3) | ((c3 != c0) & (c3 != c1) & (c3 != c2)))
 
 
-def local_corner(fv, fs, faces, verts):
-    """Position (0..size-1) of vertex ``verts[i]`` among the corners of face ``faces[i]``."""
-    start = fs[faces]
-    last = fs[faces + 1] - 1
-    found = np.zeros(len(faces), np.int64)
-    for j in range(1, SUPPORT):
-        at = start + j
-        found[(at <= last) & (fv[np.minimum(at, last)] == verts)] = j
-    return found
+_QUAD_02 = np.array([[0, 1, 2], [0, 2, 3]])  # corner places of the two triangles, per diagonal
+_QUAD_13 = np.array([[1, 2, 3], [1, 3, 0]])
+_CUT_AT, _CUT_U, _CUT_W = np.array([0, 0, 1, 1]), np.array([1, 2, 2, 3]), np.array([2, 3, 3, 0])
 
 
 def _split_quads(V, q):
-    """Split quads ``q`` (m, 4) into two triangles each along the shorter diagonal.
+    """Split quads ``q`` (m, 4) into two triangles each along the shorter diagonal: the corner places
+    (m, 3) of the first triangles and of the second ones.
 
     The other diagonal is used when the shorter one would give a triangle facing against the
     quad (a non-convex quad whose shorter diagonal runs outside it). Ties take diagonal 0-2.
@@ -578,13 +590,12 @@ def _split_quads(V, q):
     d02 = lengths(P[:, 0], P[:, 2])
     d13 = lengths(P[:, 1], P[:, 3])
     normal = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
-
-    def faces_along(t):
-        return np.einsum("ij,ij->i", cross(P[:, t[1]] - P[:, t[0]], P[:, t[2]] - P[:, t[0]]), normal) > 0
-
-    ok02 = faces_along((0, 1, 2)) & faces_along((0, 2, 3))
-    ok13 = faces_along((1, 2, 3)) & faces_along((1, 3, 0))
+    # does each of the triangles 012, 023 (diagonal 0-2), 123, 130 (diagonal 1-3) face along the quad
+    at = np.take(P, _CUT_AT, axis=1)
+    facing = np.einsum("ikj,ij->ik", cross(np.take(P, _CUT_U, axis=1) - at, np.take(P, _CUT_W, axis=1) - at),
+                       normal) > 0
+    ok02 = facing[:, 0] & facing[:, 1]
+    ok13 = facing[:, 2] & facing[:, 3]
     use13 = np.where(ok02 == ok13, d13 < d02, ok13)
-    a = np.where(use13[:, None], q[:, [1, 2, 3]], q[:, [0, 1, 2]])
-    b = np.where(use13[:, None], q[:, [1, 3, 0]], q[:, [0, 2, 3]])
-    return a, b
+    return (np.where(use13[:, None], _QUAD_13[0], _QUAD_02[0]),
+            np.where(use13[:, None], _QUAD_13[1], _QUAD_02[1]))

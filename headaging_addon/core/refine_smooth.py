@@ -26,6 +26,7 @@ from scipy import sparse
 
 from . import refine_bisect as rb
 
+_INT32_MAX = np.iinfo(np.int32).max  # scipy keeps int32 indices below this
 
 def _outer_neighbours(nbh, fv, fs, edges, verts=None):
     """For directed edges ``(a, b)`` (e, 2): ``a'`` beyond ``a`` and ``b'`` beyond ``b`` (-1: none).
@@ -105,25 +106,28 @@ def _corners_of(nbh, fv, fs, verts):
             np.searchsorted(fs, corners, side="right") - 1)
 
 
-def _curve(a, b, a_out, b_out, s):
-    """Stencil (k, 4) ids [a, b, a', b'] and weights of the Hermite edge curve a->b at parameter s (k,)."""
+def _hermite(s):
+    """The cubic Hermite basis (h00, h10, h01, h11) at parameters ``s`` (k,)."""
     s2, s3 = s**2, s**3
-    h00, h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
-    h01, h11 = -2 * s3 + 3 * s2, s3 - s2
-    has_a, has_b = a_out >= 0, b_out >= 0
-    # m_a = (b - a') / 2 or b - a ; m_b = (b' - a) / 2 or b - a
+    return 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+
+
+def _curve_weights(basis, has_a, has_b):
+    """Weights (4 arrays (k,)) of the stencil [a, b, a', b'] of the Hermite edge curve a->b, with the
+    basis at the curve parameter; where ``a'`` (``b'``) is missing its tangent is the chord.
+
+    m_a = (b - a') / 2 or b - a; m_b = (b' - a) / 2 or b - a."""
+    h00, h10, h01, h11 = basis
     wa = h00 - np.where(has_a, 0.0, h10) - np.where(has_b, 0.5 * h11, h11)
     wb = h01 + np.where(has_a, 0.5 * h10, h10) + np.where(has_b, 0.0, h11)
-    wa_out = np.where(has_a, -0.5 * h10, 0.0)
-    wb_out = np.where(has_b, 0.5 * h11, 0.0)
-    ids = np.stack([a, b, np.where(has_a, a_out, a), np.where(has_b, b_out, b)], axis=1)
-    return ids, np.stack([wa, wb, wa_out, wb_out], axis=1)
+    return wa, wb, np.where(has_a, -0.5 * h10, 0.0), np.where(has_b, 0.5 * h11, 0.0)
 
 
-def smooth_weights(bis, n, fv, fs):
-    """(p, n) CSR: smooth positions of the new vertices of a finished bisection (see the module docstring)."""
+def smooth_weights(bis, n, fv, fs, faces_sorted=None):
+    """(p, n) CSR: smooth positions of the new vertices of a finished bisection (see the module docstring).
+    ``faces_sorted``: optional, ``np.sort(bis.faces)`` when the caller has it."""
     home = bis.P.view("home")
-    local = bis.P.view("local").reshape(-1, rb.SUPPORT)  # row 2 i + s: vertex i in its home face s
+    local = bis.local.reshape(-1, rb.SUPPORT)  # row 2 i + s: vertex i in its home face s
     p = len(home)
     is_quad = (fs[home + 1] - fs[home]) == 4
     side = np.where(is_quad[:, 0], 0, np.where(is_quad[:, 1], 1, -1))
@@ -146,29 +150,40 @@ def smooth_weights(bis, n, fv, fs):
         f = home[quad_rows, side[quad_rows]]
         lw = rb.rows(local, 2 * quad_rows + side[quad_rows])
         u, v = lw[:, 1] + lw[:, 2], lw[:, 2] + lw[:, 3]
-        # the four edge curves of every home quad (once per quad, then per vertex), as directed
-        # edges c0->c1, c3->c2, c0->c3, c1->c2 of its corners c0..c3
-        quads, which = _distinct(f, np.sort(bis.faces, kind="stable"))  # as np.unique(f, return_inverse=True)
+        # the four edge curves of every home quad, as directed edges c0->c1, c3->c2, c0->c3, c1->c2
+        # of its corners c0..c3 (parameters u, u, v, v; blended by 1 - v, v, 1 - u, u)
+        if faces_sorted is None:
+            faces_sorted = np.sort(bis.faces, kind="stable")
+        quads, which = _distinct(f, faces_sorted)  # as np.unique(f, return_inverse=True)
         cq = fv[fs[quads, None] + np.arange(4)]
         ends_q = cq[:, [0, 1, 3, 2, 0, 3, 1, 2]].reshape(-1, 4, 2)  # (Q, 4 curves, 2)
         out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2), np.unique(cq))
-        ends = rb.rows(ends_q, which).reshape(-1, 2)  # (4 pq, 2): vertex by vertex, then curve by curve
-        a_out = rb.rows(out_a.reshape(-1, 4), which).reshape(-1)
-        b_out = rb.rows(out_b.reshape(-1, 4), which).reshape(-1)
-        params = np.stack([u, u, v, v], axis=1).reshape(-1)
-        blend = np.stack([1 - v, v, 1 - u, u], axis=1).reshape(-1, 1)
-        cids, cw = _curve(ends[:, 0], ends[:, 1], a_out, b_out, params)  # (4 pq, 4)
-        pq = len(quad_rows)
-        bilinear = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
-        # a quad row: the 4 curves' stencils (curve by curve), then the bilinear term's 4 corners
-        qids = np.concatenate([cids.reshape(pq, 16), rb.rows(cq, which)], axis=1)
-        qw = np.concatenate([(cw * blend).reshape(pq, 16), -bilinear], axis=1)
+        out_a, out_b = out_a.reshape(-1, 4), out_b.reshape(-1, 4)
+        has_a_q, has_b_q = out_a >= 0, out_b >= 0
+        # a quad row: the 4 curves' stencils [a, b, a', b'] (a missing a' or b': a or b, weight 0),
+        # curve by curve, then the bilinear term's 4 corners; the ids depend on the quad only
+        table = np.empty((len(quads), 20), np.int64)
+        table[:, 0:16:4], table[:, 1:16:4] = ends_q[:, :, 0], ends_q[:, :, 1]
+        table[:, 2:16:4] = np.where(has_a_q, out_a, ends_q[:, :, 0])
+        table[:, 3:16:4] = np.where(has_b_q, out_b, ends_q[:, :, 1])
+        table[:, 16:] = cq
+        qids = rb.rows(table, which)
+        has_a, has_b = rb.rows(has_a_q, which), rb.rows(has_b_q, which)  # (pq, 4)
+        basis_u, basis_v = _hermite(u), _hermite(v)
+        blend = (1 - v, v, 1 - u, u)
+        qw = np.empty((len(quad_rows), 20))
+        for c in range(4):
+            for k, weight in enumerate(_curve_weights(basis_u if c < 2 else basis_v, has_a[:, c], has_b[:, c])):
+                qw[:, 4 * c + k] = weight * blend[c]
+        qw[:, 16], qw[:, 17], qw[:, 18], qw[:, 19] = (-((1 - u) * (1 - v)), -(u * (1 - v)), -(u * v),
+                                                      -((1 - u) * v))
         if len(flat):
             at = indptr[quad_rows, None] + np.arange(20)
             ids[at], w[at] = qids, qw
         else:  # every row is a quad row: the blocks are the whole layout
             ids, w = qids.reshape(-1), qw.reshape(-1)
-    out = sparse.csr_matrix((w, ids, indptr), shape=(p, n))
+    out = sparse.csr_matrix((w, ids.astype(np.int32), indptr.astype(np.int32)), shape=(p, n)) \
+        if max(p, n, len(w)) <= _INT32_MAX else sparse.csr_matrix((w, ids, indptr), shape=(p, n))
     out.sum_duplicates()
     out.data[np.abs(out.data) < 1e-15] = 0.0
     out.eliminate_zeros()

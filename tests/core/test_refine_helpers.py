@@ -48,14 +48,8 @@ def test_columns_keep_defaults_through_growth():
     assert np.array_equal(c.view("a")[:3], np.arange(6).reshape(3, 2))
     assert c.view("flag").tolist()[:3] == [False, True, True] and not c.view("flag")[3:].any()
     assert c.view("tri")[1].tolist() == [4, 5] and np.all(np.delete(c.view("tri"), 1, axis=0) == -1)
-    assert np.all(c.tri[c.size:] == -1) and np.all(c.flag[c.size:])  # unused rows hold the defaults
-
-
-def test_local_corner_finds_each_corner():
-    fv, fs = mesh.faces_from_lists([[4, 7, 2], [9, 1, 5, 3], [0, 8, 6], [11, 10, 12, 13]])
-    faces = np.repeat(np.arange(4), np.diff(fs))
-    want = np.arange(len(fv)) - fs[faces]
-    assert np.array_equal(rb.local_corner(fv, fs, faces, fv), want)
+    last = c.append(a=np.zeros((2, 2), np.int64))  # defaults again for columns left out
+    assert np.all(c.view("tri")[last] == -1) and np.all(c.view("flag")[last])
 
 
 def test_added_faces_are_grouped_by_source_in_creation_order():
