@@ -259,16 +259,15 @@ class Bisection:
         self.region = np.zeros(0, i64)
 
     # vertex data for base (id < n) and new (id >= n) vertices
-    def pos(self, ids):
-        out = rows(self.V, np.minimum(ids, self.n - 1))
+    def pos_tgt(self, ids):
+        """Positions (k, 3) and targets (k,) of vertices ``ids``."""
+        base = np.minimum(ids, self.n - 1)
+        X, tgt = rows(self.V, base), self.target[base]
         new = np.flatnonzero(ids >= self.n)
         if len(new):
-            out[new] = rows(self.P.pos, ids[new] - self.n)
-        return out
-
-    def tgt_of(self, ids):
-        return np.where(ids >= self.n, self.P.tgt[np.maximum(ids - self.n, 0)],
-                        self.target[np.minimum(ids, self.n - 1)])
+            j = ids[new] - self.n
+            X[new], tgt[new] = rows(self.P.pos, j), self.P.tgt[j]
+        return X, tgt
 
     def local_weights(self, ids, faces, places):
         """Weights (k, SUPPORT) of vertices ``ids`` over the corners of base faces ``faces`` holding them;
@@ -316,8 +315,8 @@ class Bisection:
             changed, edges = self._split(self._terminal(marked))
             # marks persist until their edge is halved; new marks: too-long new edges, and the
             # longest edge of a changed triangle that holds a marked edge
-            m = E.marked[rows(self.T.e, changed)]
-            has = m[:, 0] | m[:, 1] | m[:, 2]
+            te, c3 = self.T.e.reshape(-1), 3 * changed
+            has = E.marked[te[c3]] | E.marked[te[c3 + 1]] | E.marked[te[c3 + 2]]
             fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(changed[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
 
@@ -342,17 +341,21 @@ class Bisection:
                             "where the mesh must be refined")
         self.E.tri[edges, slot] = tris
 
-    def _update_best(self, tris):
-        """Slot of the longest edge of triangles ``tris``; ties go to the larger edge key."""
-        e = rows(self.T.e, tris)
-        L = self.E.len[e]
-        L0, L1, L2 = L[:, 0], L[:, 1], L[:, 2]
-        best = np.where(L1 > L0, 1, 0)
-        best = np.where(L2 > np.maximum(L0, L1), 2, best)
+    def _update_best(self, tris, edges=None):
+        """Slot of the longest edge of triangles ``tris``; ties go to the larger edge key.
+        ``edges``: optional, the triangles' edges of slots 0, 1, 2 (three (k,) arrays)."""
+        if edges is None:
+            te, t3 = self.T.e.reshape(-1), 3 * tris
+            edges = te[t3], te[t3 + 1], te[t3 + 2]
+        length = self.E.len
+        L0, L1, L2 = length[edges[0]], length[edges[1]], length[edges[2]]
+        best = (L1 > L0).astype(np.int64)
+        best[L2 > np.maximum(L0, L1)] = 2
         top = np.maximum(np.maximum(L0, L1), L2)
         tie = np.flatnonzero((L0 == top).astype(np.int8) + (L1 == top) + (L2 == top) > 1)
         if len(tie):
-            K = np.where(L[tie] == top[tie, None], self.E.key[e[tie]], -1)
+            e = np.stack([edges[0][tie], edges[1][tie], edges[2][tie]], axis=1)
+            K = np.where(length[e] == top[tie, None], self.E.key[e], -1)
             best[tie] = np.argmax(K, axis=1)
         self.T.best[tris] = best
 
@@ -477,9 +480,11 @@ class Bisection:
 
     def _terminal(self, marked):
         """Marked edges that are the longest edge of every triangle using them."""
-        t = rows(self.E.tri, marked)
-        ok = (t < 0) | (self._longest(np.maximum(t, 0)) == marked[:, None])
-        return marked[ok[:, 0] & ok[:, 1]]
+        tri = self.E.tri.reshape(-1)
+        t0, t1 = tri[2 * marked], tri[2 * marked + 1]
+        ok = (t0 < 0) | (self._longest(np.maximum(t0, 0)) == marked)
+        ok &= (t1 < 0) | (self._longest(np.maximum(t1, 0)) == marked)
+        return marked[ok]
 
     def _split(self, terminal):
         """Halve the ``terminal`` edges in all their triangles (one round, conforming)."""
@@ -523,7 +528,7 @@ class Bisection:
         self.W.append(w=rows(mean, side.reshape(-1)))
         # positions and targets of both ends and of every opposite corner, in one look-up
         ends_opp = np.concatenate([lo, hi, opp])
-        tgt, X = self.tgt_of(ends_opp), self.pos(ends_opp)
+        X, tgt = self.pos_tgt(ends_opp)
         t_lo, t_hi = tgt[:k], tgt[k:2 * k]
         t_mid = np.maximum(t_lo, t_hi)
         mid_pos = 0.5 * (X[:k] + X[k:2 * k])
@@ -561,7 +566,8 @@ class Bisection:
         E.tri[first + 2 * k:E.size, 0] = t
         E.tri[first + 2 * k:E.size, 1] = t2
         changed = np.concatenate([t, t2])
-        self._update_best(changed)
+        self._update_best(changed, (np.concatenate([e_vi, e_vj]), np.concatenate([e_mo, e_next]),
+                                    np.concatenate([e_prev, e_mo])))
         return changed, np.arange(first, E.size, dtype=np.int64)
 
 

@@ -28,49 +28,62 @@ from . import refine_bisect as rb
 
 _INT32_MAX = np.iinfo(np.int32).max  # scipy keeps int32 indices below this
 
-def _outer_neighbours(nbh, fv, fs, edges, verts=None):
-    """For directed edges ``(a, b)`` (e, 2): ``a'`` beyond ``a`` and ``b'`` beyond ``b`` (-1: none).
+_COL4 = np.arange(4)[:, None]
 
-    ``a'`` is only defined at a regular vertex ``a``: four corners, all in quads, whose eight
-    (next, previous) corner neighbours are four distinct vertices seen twice each (the ring
-    around ``a``); ``a'`` is the ring vertex sharing no quad corner pair with ``b``. Vectorised
-    over the vertices: (g, 4) tables of each regular vertex's corner pairs. ``verts``: optional, the
-    sorted distinct vertices of ``edges`` when the caller knows them.
+
+def _rings(nbh, fv, fs, verts):
+    """Ring and opposites of the sorted distinct vertices ``verts``: two (len(verts), 4) int64 tables
+    (-1 where undefined), for :func:`_outer_neighbours`.
+
+    Only a regular vertex ``a`` has a ring: four corners, all in quads, whose eight (next, previous)
+    corner neighbours are four distinct vertices seen twice each (its ring, ascending). The
+    opposite of ring vertex ``b`` is the ring vertex sharing no quad corner pair with ``b`` (its
+    two mates are the other members of the pairs holding it), defined when the mates differ.
+    Vectorised over the vertices.
     """
-    verts = np.unique(edges) if verts is None else verts
     start, count, corners, face = _corners_of(nbh, fv, fs, verts)
     four = np.flatnonzero(count == 4)
-    at = start[four, None] + np.arange(4)
-    first = fs[face[at]]
-    quad = (fs[face[at] + 1] - first == 4).all(axis=1)
-    four, first = four[quad], first[quad]
-    at = corners[at[quad]] - first  # (g, 4) each corner's place in its quad
-    centre = verts[four]
+    at = start[four] + _COL4  # (4, g): laid out so that numpy runs along the vertices
+    f = face[at]
+    first = fs[f]
+    quad = np.all(fs[f + 1] - first == 4, axis=0)
+    four, first = four[quad], first[:, quad]
+    place = corners[at[:, quad]] - first  # (4, g) each corner's place in its quad
     # each corner's pair (next, previous): entry c and entry c + 4 of ``pairs``
-    pairs = np.concatenate([fv[first + (at + 1) % 4], fv[first + (at - 1) % 4]], axis=1)  # (g, 8)
-    order = np.argsort(pairs, axis=1)
-    s = np.take_along_axis(pairs, order, axis=1)
-    regular = np.all(s[:, ::2] == s[:, 1::2], axis=1) & np.all(s[:, 2::2] > s[:, 1:-1:2], axis=1)
-    centre, ring = centre[regular], s[regular, ::2]
-    # the two ring vertices sharing a corner pair with ring vertex j (its mates: the other members
-    # of the pairs holding its two entries); the remaining ring vertex is its opposite, defined
-    # when the mates differ
-    partner = np.take_along_axis(pairs[regular], (order[regular] + 4) % 8, axis=1)
+    pairs = np.ascontiguousarray(fv[np.concatenate([first + (place + 1) % 4, first + (place - 1) % 4])].T)
+    g = len(pairs)
+    order = np.argsort(pairs, axis=1)  # (g, 8); ties in any order (only min/max of mates are used)
+    row8 = (8 * np.arange(g))[:, None]
+    flat = pairs.reshape(-1)
+    s = flat[row8 + order]
+    regular = (s[:, 0] == s[:, 1]) & (s[:, 2] == s[:, 3]) & (s[:, 4] == s[:, 5]) & (s[:, 6] == s[:, 7])
+    regular &= (s[:, 2] > s[:, 1]) & (s[:, 4] > s[:, 3]) & (s[:, 6] > s[:, 5])
+    keep = np.flatnonzero(regular)
+    ring = s[keep, ::2]
+    partner = flat[row8[keep] + (order[keep] + 4) % 8]
     mate_lo = np.minimum(partner[:, ::2], partner[:, 1::2])
     mate_hi = np.maximum(partner[:, ::2], partner[:, 1::2])
-    opposite = ring.sum(axis=1, keepdims=True) - ring - mate_lo - mate_hi
-    g, j = np.nonzero(mate_lo != mate_hi)
-    keys = (centre[g] << np.int64(32)) | ring[g, j]  # ascending already (centres and rings are sorted)
-    order = np.argsort(keys, kind="stable")  # distinct keys: the same order as any sort, O(n) when sorted
-    keys, across = keys[order], opposite[g, j][order]
+    opposite = np.where(mate_lo != mate_hi, ring.sum(axis=1, keepdims=True) - ring - mate_lo - mate_hi, -1)
+    rings = np.full((len(verts), 4), -1, np.int64)
+    opposites = np.full((len(verts), 4), -1, np.int64)
+    rings[four[keep]], opposites[four[keep]] = ring, opposite
+    return rings, opposites
 
-    def lookup(a, b):
-        k = (a << np.int64(32)) | b
-        pos = np.minimum(np.searchsorted(keys, k), max(len(keys) - 1, 0))
-        hit = keys[pos] == k if len(keys) else np.zeros(len(k), bool)
-        return np.where(hit, across[pos] if len(keys) else -1, -1)
 
-    return lookup(edges[:, 0], edges[:, 1]), lookup(edges[:, 1], edges[:, 0])
+def _outer_neighbours(rings, opposites, edges, at):
+    """For directed edges ``(a, b)`` (e, 2) with ``at`` (e, 2) the places of their ends in the vertex
+    list of :func:`_rings`: ``a'`` beyond ``a`` and ``b'`` beyond ``b`` (-1: none), ``a'`` being the
+    opposite of ``b`` in the ring of ``a``."""
+
+    def beyond(centre, other):
+        ring, opp = rb.rows(rings, centre), rb.rows(opposites, centre)
+        out = np.full(len(centre), -1, np.int64)
+        for j in range(4):  # a ring holds ``other`` at most once
+            hit = ring[:, j] == other
+            out[hit] = opp[hit, j]
+        return out
+
+    return beyond(at[:, 0], edges[:, 1]), beyond(at[:, 1], edges[:, 0])
 
 
 def _distinct(values, sorted_pool):
@@ -156,8 +169,12 @@ def smooth_weights(bis, n, fv, fs, faces_sorted=None):
             faces_sorted = np.sort(bis.faces, kind="stable")
         quads, which = _distinct(f, faces_sorted)  # as np.unique(f, return_inverse=True)
         cq = fv[fs[quads, None] + np.arange(4)]
-        ends_q = cq[:, [0, 1, 3, 2, 0, 3, 1, 2]].reshape(-1, 4, 2)  # (Q, 4 curves, 2)
-        out_a, out_b = _outer_neighbours(bis.nbh, fv, fs, ends_q.reshape(-1, 2), np.unique(cq))
+        curves = [0, 1, 3, 2, 0, 3, 1, 2]
+        ends_q = cq[:, curves].reshape(-1, 4, 2)  # (Q, 4 curves, 2)
+        verts, at = rb.unique_inverse(cq.reshape(-1))
+        rings, opposites = _rings(bis.nbh, fv, fs, verts)
+        out_a, out_b = _outer_neighbours(rings, opposites, ends_q.reshape(-1, 2),
+                                         at.reshape(-1, 4)[:, curves].reshape(-1, 2))
         out_a, out_b = out_a.reshape(-1, 4), out_b.reshape(-1, 4)
         has_a_q, has_b_q = out_a >= 0, out_b >= 0
         # a quad row: the 4 curves' stencils [a, b, a', b'] (a missing a' or b': a or b, weight 0),
