@@ -321,8 +321,9 @@ def closest_on_triangles(P, A, B, C):
 
 
 # Ericson's regions in his order of precedence, as "value <= 0" tests on the rows of the
-# kernel's table (see _closest_on_triangle_columns): row index and sign (-1 tests value >= 0),
-# three tests per region (regions with two repeat one). The last region always holds.
+# kernel's table (see _closest_on_triangle_columns): row index and sign (-1 tests value >= 0, on
+# a negated copy of the row), three tests per region (regions with two repeat one). The last
+# region always holds.
 _REGION_TESTS = (
     ((0, 1), (5, 1), (5, 1)),  # vertex A: d1 <= 0, d2 <= 0
     ((1, -1), (12, 1), (12, 1)),  # vertex B: d3 >= 0, d4 - d3 <= 0
@@ -333,8 +334,11 @@ _REGION_TESTS = (
     ((17, 1), (17, -1), (17, 1)),  # degenerate (zero area), no edge region: vertex A
     ((18, 1), (18, 1), (18, 1)),  # inside the face (row 18 holds zeros)
 )
-_TEST_ROWS = np.array([[t[k][0] for t in _REGION_TESTS] for k in range(3)])  # (3, regions)
-_TEST_SIGNS = np.array([[t[k][1] for t in _REGION_TESTS] for k in range(3)], dtype=np.float64)[:, :, None]
+_NEGATED = np.array(sorted({r for t in _REGION_TESTS for r, sign in t if sign < 0}))  # copied as rows 19...
+_TEST_ROWS = np.array([[r if sign > 0 else 19 + int(np.searchsorted(_NEGATED, r)) for r, sign in
+                        (t[k] for t in _REGION_TESTS)] for k in range(3)])  # (3, regions): rows tested "<= 0"
+_DIFF_ROWS = np.array([0, 5, 6, 2]), np.array([1, 7, 1, 7])  # d1-d3, d2-d6, d4-d3, d5-d6
+_T_ROWS = np.array([0, 5])  # d1, d2: the numerators of t on AB and AC
 # barycentric weights (u, v, w) of each region, as rows of the kernel's weight table:
 # 0 zeros, 1 ones, 2..4 t of AB, AC, BC, 5..7 their 1 - t, 8..10 the face's (u, v, w)
 _REGION_WEIGHTS = np.array([(1, 0, 0), (0, 1, 0), (5, 2, 0), (0, 0, 1), (6, 0, 3), (0, 7, 4), (1, 0, 0),
@@ -359,26 +363,27 @@ def _closest_on_triangle_columns(P, X):
     m = P.shape[1]
     corners = X[0:9].reshape(3, 3, m)
     prod = X[9:15].reshape(2, 1, 3, m) * (P - corners)  # (edge ab/ac, corner a/b/c, xyz, m)
-    T = np.empty((19, m))  # the tested values, rows as in _REGION_TESTS
+    T = np.empty((19 + len(_NEGATED), m))  # the tested values, rows as in _REGION_TESTS, then negated ones
     D = T[0:10].reshape(2, 5, m)  # d1 d3 d5 d1 d3 / d2 d4 d6 d2 d4 (repeats: the areas below)
     np.add(prod[:, :, 0], prod[:, :, 2], out=D[:, 0:3])
     D[:, 0:3] += prod[:, :, 1]
     D[:, 3:5] = D[:, 0:2]
-    np.subtract(T[[0, 5, 6, 2]], T[[1, 7, 1, 7]], out=T[10:14])  # d1-d3, d2-d6, d4-d3, d5-d6
+    np.subtract(np.take(T, _DIFF_ROWS[0], axis=0), np.take(T, _DIFF_ROWS[1], axis=0), out=T[10:14])
     np.subtract(D[0, 1:4] * D[1, 2:5], D[0, 2:5] * D[1, 1:4], out=T[14:17])  # va, vb, vc
     np.add(T[14], T[15], out=T[17])
     T[17] += T[16]  # va + vb + vc
     T[18] = 0.0
+    np.negative(np.take(T, _NEGATED, axis=0), out=T[19:])
     W = np.empty((11, m))  # weight table, rows as in _REGION_WEIGHTS
     W[0], W[1] = 0.0, 1.0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        np.divide(T[[0, 5]], T[10:12], out=W[2:4])  # t on AB, AC
+        np.divide(np.take(T, _T_ROWS, axis=0), T[10:12], out=W[2:4])  # t on AB, AC
         np.divide(T[12], T[12] + T[13], out=W[4])  # t on BC
         np.subtract(1.0, W[2:5], out=W[5:8])
         np.divide(T[15:17], T[17], out=W[9:11])  # v, w inside
         np.subtract(1.0, W[9], out=W[8])
         W[8] -= W[10]
-        hold = np.take(T, _TEST_ROWS, axis=0) * _TEST_SIGNS <= 0.0  # (3, regions, m)
+        hold = np.take(T, _TEST_ROWS, axis=0) <= 0.0  # (3, regions, m)
         region = np.argmax(hold[0] & hold[1] & hold[2], axis=0)
         pick = np.take(_REGION_WEIGHTS, region, axis=1) * m + np.arange(m)
         uvw = np.take(W, pick)  # (3, m)

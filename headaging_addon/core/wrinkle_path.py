@@ -176,7 +176,10 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
             0.5 * bound,
             lambda nb: _near_both(np.take(V, nb, axis=0), a, b, bound),
         )
-        region = np.union1d(region, np.concatenate([va, vb]))
+        ends = np.concatenate([va, vb])
+        at = np.minimum(np.searchsorted(region, ends), max(len(region) - 1, 0))
+        if not len(region) or not np.array_equal(region[at], ends):
+            region = np.union1d(region, ends)  # (the ellipsoid holds them, up to rounding)
         visited += seen
         r = len(region)
         lo, hi, gw = _s.local_graph_edges(surface, region)
@@ -225,21 +228,23 @@ def _near_both(X, a, b, bound):
 
 def _resample(P, faces, pinned, spacing):
     """Uniform arc-length resampling of each stretch between pinned points (kept exactly)."""
-    out_p, out_f, out_pin = [P[:1]], [faces[:1]], [True]
+    out_p, out_f, out_pin = [P[:1]], [faces[:1]], [np.ones(1, bool)]
     pins = np.flatnonzero(pinned)
-    for s, e in zip(pins[:-1], pins[1:]):
+    for s, e in zip(pins[:-1].tolist(), pins[1:].tolist()):
         seg = P[s : e + 1]
-        step = _s.row_norms(np.diff(seg, axis=0))
+        step = _s.row_norms(seg[1:] - seg[:-1])
         cum = np.concatenate([[0.0], np.cumsum(step)])
         n = max(1, int(np.ceil(cum[-1] / spacing - 1e-9)))
-        t = np.linspace(0.0, cum[-1], n + 1)[1:-1]
+        t = np.arange(1.0, n) * (cum[-1] / n)  # np.linspace(0, cum[-1], n + 1)[1:-1], the same values
         j = np.clip(np.searchsorted(cum, t, side="right") - 1, 0, len(step) - 1)
-        u = np.where(step[j] > 0, (t - cum[j]) / np.where(step[j] > 0, step[j], 1.0), 0.0)
-        pts = seg[j] + u[:, None] * (seg[j + 1] - seg[j])
+        sj = step[j]
+        u = np.where(sj > 0, (t - cum[j]) / np.where(sj > 0, sj, 1.0), 0.0)
+        a = seg[j]
+        pts = a + u[:, None] * (seg[j + 1] - a)
         out_p += [pts, P[e : e + 1]]
         out_f += [faces[s + j + (u > 0.5)], faces[e : e + 1]]
-        out_pin += [False] * len(pts) + [True]
-    return np.concatenate(out_p), np.concatenate(out_f).astype(np.int64), np.array(out_pin)
+        out_pin += [np.zeros(len(pts), bool), np.ones(1, bool)]
+    return np.concatenate(out_p), np.concatenate(out_f).astype(np.int64), np.concatenate(out_pin)
 
 
 class _Projector:
