@@ -170,19 +170,19 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
     visited = 0
     for k in DETOURS:
         bound = k * straight + 2.0 * h
-        region, seen = _s.ball_region(
-            surface,
-            0.5 * (a + b),
-            0.5 * bound,
-            lambda nb: _near_both(np.take(V, nb, axis=0), a, b, bound),
-        )
+        # the ellipsoid's vertices: those of its bounding ball (sorted by the k-d tree) that pass
+        # the exact test (what _s.ball_region gives, without a second sort)
+        ball = surface.tree.query_ball_point(0.5 * (a + b), 0.5 * bound, return_sorted=True)
+        cand = np.array(ball, dtype=np.int64)
+        seen = len(cand)
+        region = cand[_near_both(np.take(V, cand, axis=0), a, b, bound)]
         ends = np.concatenate([va, vb])
         at = np.minimum(np.searchsorted(region, ends), max(len(region) - 1, 0))
         if not len(region) or not np.array_equal(region[at], ends):
             region = np.union1d(region, ends)  # (the ellipsoid holds them, up to rounding)
         visited += seen
         r = len(region)
-        lo, hi, gw = _s.local_graph_edges(surface, region)
+        lo, hi, gw = _graph_edges(surface, region)
         mark = _s.local_index(surface, region)
         la, lb = mark[va], mark[vb]
         _s.release(surface, region)
@@ -219,6 +219,49 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
         f"wrinkle '{name}': the surface path between two control points is more than "
         f"{DETOURS[-1]:g} times their straight distance (add control points along the way)"
     )
+
+
+def _graph_edges(surface, region):
+    """The face-neighbour graph on ``region``: the arrays of :func:`.surface.local_graph_edges`
+    (``lo < hi`` local indices, each pair once in ``lo * r + hi`` order, straight lengths), found
+    without sorting the faces around the region: each face is taken from the vertex at its first
+    corner (a face with every corner in the region has that one in it), and the pairs are made
+    unique by a stable sort of their keys, which come in runs face by face."""
+    r = len(region)
+    fs, fv = surface.face_starts, surface.face_verts
+    owner, faces = _s.gather(surface.vf_indptr, surface.vf_faces, region)
+    faces = faces[np.take(fv, np.take(fs, faces)) == np.take(region, owner)]
+    empty = np.zeros(0, np.int64)
+    if not len(faces):
+        return empty, empty, np.zeros(0)
+    mark = _s.local_index(surface, region)
+    local = np.take(mark, _padded_corners(surface, faces))
+    _s.release(surface, region)
+    low = local[:, 0]
+    for k in range(1, local.shape[1]):
+        low = np.minimum(low, local[:, k])
+    inside = low >= 0  # every corner in the region
+    size = (np.take(fs, faces + 1) - np.take(fs, faces))[inside]
+    local = local[inside]
+    rows, cols = [], []
+    for n in np.unique(size).tolist():
+        block = local[size == n, :n]
+        i, j = _s._pairs(n)
+        rows.append(block[:, i].ravel())
+        cols.append(block[:, j].ravel())
+    if not rows:
+        return empty, empty, np.zeros(0)
+    a, b = np.concatenate(rows), np.concatenate(cols)
+    key = np.minimum(a, b) * r + np.maximum(a, b)
+    if r * r <= np.iinfo(np.int32).max:
+        key = key.astype(np.int32)
+    key = np.sort(key, kind="stable")
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])].astype(np.int64)
+    lo, hi = np.divmod(key, r)
+    Pt = np.take(surface.V, region, axis=0).T.copy()
+    d = np.take(Pt, hi, axis=1) - np.take(Pt, lo, axis=1)
+    d *= d
+    return lo, hi, np.maximum(np.sqrt(d[0] + d[1] + d[2]), 1e-300)  # (row_norms' sum; no explicit zeros)
 
 
 def _near_both(X, a, b, bound):

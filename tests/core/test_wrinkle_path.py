@@ -145,3 +145,30 @@ def test_row_norms_are_numpys_norms_bit_for_bit():
         x[rng.random((m, d)) < 0.1] = 0.0
         assert row_norms(x).tobytes() == np.linalg.norm(x, axis=1).tobytes()
         assert row_norms(x[:, ::-1]).tobytes() == np.linalg.norm(x[:, ::-1], axis=1).tobytes()  # strided rows
+
+
+@pytest.mark.parametrize("which", ["mixed", "head"])
+def test_graph_edges_are_local_graph_edges(which, request):
+    """The path search's own edge builder gives the arrays of surface.local_graph_edges."""
+    from headaging_addon.core import surface as S
+    from headaging_addon.core.wrinkle_path import _graph_edges
+
+    if which == "head":
+        surf = request.getfixturevalue("head")[1]
+    else:
+        V, fv, fs = wavy_grid(30, 30, amp=1.0)
+        split = fs[:-1:3]  # every third quad as two triangles
+        tri = [[fv[s], fv[s + 1], fv[s + 2]] for s in split] + [[fv[s], fv[s + 2], fv[s + 3]] for s in split]
+        quads = [list(fv[s : s + 4]) for i, s in enumerate(fs[:-1]) if i % 3]
+        surf = prepare_surface(V, *mesh.faces_from_lists(quads + tri))
+    rng = np.random.default_rng(2)
+    sizes = []
+    for _ in range(12):
+        centre, radius = surf.V[rng.integers(surf.n)], rng.uniform(0.5, 8.0) * surf.edge_length
+        region, _ = S.ball_region(surf, centre, radius)
+        ours, theirs = _graph_edges(surf, region), S.local_graph_edges(surf, region)
+        for x, y in zip(ours, theirs):
+            assert x.dtype == y.dtype
+            np.testing.assert_array_equal(x, y)
+        sizes.append(len(ours[0]))
+    assert max(sizes) > 100
