@@ -118,12 +118,19 @@ def polygon_angles(P, radians=False):
     """Interior corner angles in degrees (or radians) of polygons with one corner count, ``P`` (m, s, 3)
     -> (m, s). (``np.degrees`` is monotone, so the smallest angle in degrees is ``np.degrees`` of the
     smallest in radians, exactly.)"""
-    s = P.shape[1]
-    u = np.take(P, (np.arange(s) + 1) % s, axis=1) - P  # to the next corner (np.roll is slower)
-    w = np.take(P, (np.arange(s) - 1) % s, axis=1) - P
-    dot = u[..., 0] * w[..., 0] + u[..., 1] * w[..., 1] + u[..., 2] * w[..., 2]
-    angles = np.arctan2(norm(cross(u, w)), dot)
+    angles = corner_angles(np.ascontiguousarray(P.transpose(2, 1, 0)))
     return angles if radians else np.degrees(angles)
+
+
+def corner_angles(Pt):
+    """:func:`polygon_angles` in radians from the corners laid out (coordinate, corner, polygon)
+    (long inner loops for numpy) -> (m, s)."""
+    s = Pt.shape[1]
+    u = np.take(Pt, (np.arange(s) + 1) % s, axis=1) - Pt  # to the next corner (np.roll is slower)
+    w = np.take(Pt, (np.arange(s) - 1) % s, axis=1) - Pt
+    dot = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+    c = (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
+    return np.arctan2(np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]), dot).T
 
 
 class Neighbourhood:
@@ -395,9 +402,13 @@ class Bisection:
         place[first[quad]], place[first[quad] + 1] = _split_quads(self.V, fv[st[quad, None] + np.arange(4)])
         tri = fv[np.repeat(st, ntri)[:, None] + place]
         src = np.repeat(faces, ntri)
-        P = rows(self.V, tri)
-        edge = lengths(P, np.take(P, [1, 2, 0], axis=1)).max(axis=1)
-        area2 = norm(cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
+        Pt = np.ascontiguousarray(rows(self.V, tri).transpose(2, 1, 0))  # (coordinate, corner, triangle)
+        d = np.take(Pt, [1, 2, 0], axis=1) - Pt  # each corner to the next
+        L = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        edge = np.maximum(np.maximum(L[0], L[1]), L[2])
+        u, w = d[:, 0], Pt[:, 2] - Pt[:, 0]
+        area2 = np.sqrt((u[1] * w[2] - u[2] * w[1]) ** 2 + (u[2] * w[0] - u[0] * w[2]) ** 2
+                        + (u[0] * w[1] - u[1] * w[0]) ** 2)
         flat = ~(area2 > 1e-12 * edge * edge)
         if np.any(flat):
             raise MeshError(f"face {src[np.argmax(flat)]} is degenerate (zero area) "
@@ -405,7 +416,7 @@ class Bisection:
         self.faces = np.concatenate([self.faces, faces])
         self._faces_sorted = merge_sorted(self._faces_sorted, np.sort(faces, kind="stable"))
         self.init_tris = np.concatenate([self.init_tris, ntri])
-        smallest = np.minimum.reduceat(polygon_angles(P, radians=True).min(axis=1), first)
+        smallest = np.minimum.reduceat(corner_angles(Pt).min(axis=1), first)
         self.init_min_angle = np.concatenate([self.init_min_angle, np.degrees(smallest)])
         is_diag = np.zeros((len(tri), 3), bool)
         is_diag[first[quad], 2] = is_diag[first[quad] + 1, 0] = True
@@ -582,7 +593,6 @@ def _distinct_corners(fv, start, sizes):
 
 _QUAD_02 = np.array([[0, 1, 2], [0, 2, 3]])  # corner places of the two triangles, per diagonal
 _QUAD_13 = np.array([[1, 2, 3], [1, 3, 0]])
-_CUT_AT, _CUT_U, _CUT_W = np.array([0, 0, 1, 1]), np.array([1, 2, 2, 3]), np.array([2, 3, 3, 0])
 
 
 def _split_quads(V, q):
@@ -592,16 +602,30 @@ def _split_quads(V, q):
     The other diagonal is used when the shorter one would give a triangle facing against the
     quad (a non-convex quad whose shorter diagonal runs outside it). Ties take diagonal 0-2.
     """
-    P = rows(V, q)
-    d02 = lengths(P[:, 0], P[:, 2])
-    d13 = lengths(P[:, 1], P[:, 3])
-    normal = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
-    # does each of the triangles 012, 023 (diagonal 0-2), 123, 130 (diagonal 1-3) face along the quad
-    at = np.take(P, _CUT_AT, axis=1)
-    facing = np.einsum("ikj,ij->ik", cross(np.take(P, _CUT_U, axis=1) - at, np.take(P, _CUT_W, axis=1) - at),
-                       normal) > 0
-    ok02 = facing[:, 0] & facing[:, 1]
-    ok13 = facing[:, 2] & facing[:, 3]
+    P = np.ascontiguousarray(rows(V, q).transpose(1, 2, 0))  # (corner, coordinate, quad)
+    diffs = {}
+
+    def minus(c1, c0):
+        if (c1, c0) not in diffs:
+            diffs[c1, c0] = P[c1] - P[c0]
+        return diffs[c1, c0]
+
+    def cross3(u, w):
+        return [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]]
+
+    def length(d):
+        return np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+
+    d02, d13 = length(minus(2, 0)), length(minus(3, 1))
+    normal = cross3(minus(2, 0), minus(3, 1))
+
+    def faces_along(t0, t1, t2):
+        c = cross3(minus(t1, t0), minus(t2, t0))
+        # the sum order of np.einsum("ij,ij->i") over 3 terms in numpy 1.26 (an earlier version used it)
+        return (c[0] * normal[0] + c[2] * normal[2]) + c[1] * normal[1] > 0
+
+    ok02 = faces_along(0, 1, 2) & faces_along(0, 2, 3)
+    ok13 = faces_along(1, 2, 3) & faces_along(1, 3, 0)
     use13 = np.where(ok02 == ok13, d13 < d02, ok13)
     return (np.where(use13[:, None], _QUAD_13[0], _QUAD_02[0]),
             np.where(use13[:, None], _QUAD_13[1], _QUAD_02[1]))
