@@ -368,27 +368,27 @@ def _closest_on_triangle_columns(P, X):
     np.add(prod[:, :, 0], prod[:, :, 2], out=D[:, 0:3])
     D[:, 0:3] += prod[:, :, 1]
     D[:, 3:5] = D[:, 0:2]
-    np.subtract(np.take(T, _DIFF_ROWS[0], axis=0), np.take(T, _DIFF_ROWS[1], axis=0), out=T[10:14])
+    np.subtract(T.take(_DIFF_ROWS[0], axis=0), T.take(_DIFF_ROWS[1], axis=0), out=T[10:14])
     np.subtract(D[0, 1:4] * D[1, 2:5], D[0, 2:5] * D[1, 1:4], out=T[14:17])  # va, vb, vc
     np.add(T[14], T[15], out=T[17])
     T[17] += T[16]  # va + vb + vc
     T[18] = 0.0
-    np.negative(np.take(T, _NEGATED, axis=0), out=T[19:])
+    np.negative(T.take(_NEGATED, axis=0), out=T[19:])
     W = np.empty((11, m))  # weight table, rows as in _REGION_WEIGHTS
     W[0], W[1] = 0.0, 1.0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        np.divide(np.take(T, _T_ROWS, axis=0), T[10:12], out=W[2:4])  # t on AB, AC
+        np.divide(T.take(_T_ROWS, axis=0), T[10:12], out=W[2:4])  # t on AB, AC
         np.divide(T[12], T[12] + T[13], out=W[4])  # t on BC
         np.subtract(1.0, W[2:5], out=W[5:8])
         np.divide(T[15:17], T[17], out=W[9:11])  # v, w inside
         np.subtract(1.0, W[9], out=W[8])
         W[8] -= W[10]
-        hold = np.take(T, _TEST_ROWS, axis=0) <= 0.0  # (3, regions, m)
-        region = np.argmax(hold[0] & hold[1] & hold[2], axis=0)
-        pick = np.take(_REGION_WEIGHTS, region, axis=1) * m + np.arange(m)
-        uvw = np.take(W, pick)  # (3, m)
+        hold = T.take(_TEST_ROWS, axis=0) <= 0.0  # (3, regions, m)
+        region = (hold[0] & hold[1] & hold[2]).argmax(axis=0)
+        pick = _REGION_WEIGHTS.take(region, axis=1) * m + np.arange(m)
+        uvw = W.take(pick)  # (3, m)
         ok = np.isfinite(uvw[0] + uvw[1] + uvw[2])
-    if not ok.all():
+    if not np.logical_and.reduce(ok):
         uvw[:, ~ok] = ((1.0,), (0.0,), (0.0,))
     qa = uvw.reshape(3, 1, m) * corners
     Q = qa[0] + qa[1]

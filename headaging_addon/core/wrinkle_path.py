@@ -175,9 +175,9 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
         ball = surface.tree.query_ball_point(0.5 * (a + b), 0.5 * bound, return_sorted=True)
         cand = np.array(ball, dtype=np.int64)
         seen = len(cand)
-        region = cand[_near_both(np.take(V, cand, axis=0), a, b, bound)]
+        region = cand[_near_both(V.take(cand, axis=0), a, b, bound)]
         ends = np.concatenate([va, vb])
-        at = np.minimum(np.searchsorted(region, ends), max(len(region) - 1, 0))
+        at = np.minimum(region.searchsorted(ends), max(len(region) - 1, 0))
         if not len(region) or not np.array_equal(region[at], ends):
             region = np.union1d(region, ends)  # (the ellipsoid holds them, up to rounding)
         visited += seen
@@ -230,18 +230,18 @@ def _graph_edges(surface, region):
     r = len(region)
     fs, fv = surface.face_starts, surface.face_verts
     owner, faces = _s.gather(surface.vf_indptr, surface.vf_faces, region)
-    faces = faces[np.take(fv, np.take(fs, faces)) == np.take(region, owner)]
+    faces = faces[fv.take(fs.take(faces)) == region.take(owner)]
     empty = np.zeros(0, np.int64)
     if not len(faces):
         return empty, empty, np.zeros(0)
     mark = _s.local_index(surface, region)
-    local = np.take(mark, _padded_corners(surface, faces))
+    local = mark.take(_padded_corners(surface, faces))
     _s.release(surface, region)
     low = local[:, 0]
     for k in range(1, local.shape[1]):
         low = np.minimum(low, local[:, k])
     inside = low >= 0  # every corner in the region
-    size = (np.take(fs, faces + 1) - np.take(fs, faces))[inside]
+    size = (fs.take(faces + 1) - fs.take(faces))[inside]
     local = local[inside]
     rows, cols = [], []
     for n in np.unique(size).tolist():
@@ -258,8 +258,8 @@ def _graph_edges(surface, region):
     key = np.sort(key, kind="stable")
     key = key[np.concatenate([[True], key[1:] != key[:-1]])].astype(np.int64)
     lo, hi = np.divmod(key, r)
-    Pt = np.take(surface.V, region, axis=0).T.copy()
-    d = np.take(Pt, hi, axis=1) - np.take(Pt, lo, axis=1)
+    Pt = surface.V.take(region, axis=0).T.copy()
+    d = Pt.take(hi, axis=1) - Pt.take(lo, axis=1)
     d *= d
     return lo, hi, np.maximum(np.sqrt(d[0] + d[1] + d[2]), 1e-300)  # (row_norms' sum; no explicit zeros)
 
@@ -272,14 +272,14 @@ def _near_both(X, a, b, bound):
 def _resample(P, faces, pinned, spacing):
     """Uniform arc-length resampling of each stretch between pinned points (kept exactly)."""
     out_p, out_f, out_pin = [P[:1]], [faces[:1]], [np.ones(1, bool)]
-    pins = np.flatnonzero(pinned)
+    pins = pinned.nonzero()[0]
     for s, e in zip(pins[:-1].tolist(), pins[1:].tolist()):
         seg = P[s : e + 1]
         step = _s.row_norms(seg[1:] - seg[:-1])
         cum = np.concatenate([[0.0], np.cumsum(step)])
         n = max(1, int(np.ceil(cum[-1] / spacing - 1e-9)))
         t = np.arange(1.0, n) * (cum[-1] / n)  # np.linspace(0, cum[-1], n + 1)[1:-1], the same values
-        j = np.clip(np.searchsorted(cum, t, side="right") - 1, 0, len(step) - 1)
+        j = np.minimum(np.maximum(cum.searchsorted(t, side="right") - 1, 0), len(step) - 1)
         sj = step[j]
         u = np.where(sj > 0, (t - cum[j]) / np.where(sj > 0, sj, 1.0), 0.0)
         a = seg[j]
@@ -324,15 +324,15 @@ class _Projector:
     def _rows_of(self, faces):
         faces = np.asarray(faces, dtype=np.int64)
         if len(self.known):
-            pos = np.minimum(np.searchsorted(self.known, faces), len(self.known) - 1)
+            pos = np.minimum(self.known.searchsorted(faces), len(self.known) - 1)
             hit = self.known[pos] == faces
-            if hit.all():
+            if np.logical_and.reduce(hit):  # (ufunc reduce: no Python wrapper)
                 return pos
             miss = np.unique(faces[~hit])
         else:
             miss = np.unique(faces)
         self._grow(miss)
-        return np.searchsorted(self.known, faces)
+        return self.known.searchsorted(faces)
 
     def _add_to_store(self, faces):
         """Add the sorted new ``faces`` to the store."""
@@ -374,9 +374,9 @@ class _Projector:
         need = _not_in_sorted(_s.unique_ints(near.ravel(), nf), self.store_ids)  # the faces of the rings
         if len(need):
             self._add_to_store(need)
-        add = np.searchsorted(self.store_ids, ring)
-        at = np.searchsorted(self.store_ids, rows)  # (each face is in its own ring)
-        N, centre = np.take(self.store_N, at, axis=0), np.take(self.store_centre, at, axis=0)
+        add = self.store_ids.searchsorted(ring)
+        at = self.store_ids.searchsorted(rows)  # (each face is in its own ring)
+        N, centre = self.store_N.take(at, axis=0), self.store_centre.take(at, axis=0)
         old = self.ring
         K = max(old.shape[1], add.shape[1])
         if K > old.shape[1]:
@@ -402,10 +402,10 @@ class _Projector:
         idx = np.arange(len(P))
         for _ in range(steps):
             r = self._rows_of(faces[idx])  # first: it may grow the tables
-            S = np.take(self.ring, r, axis=0)  # (q, K) store rows
-            off = np.take(self.store_centre, S, axis=0) - P[idx, None, :]
-            near = np.argmin(np.einsum("ijk,ijk->ij", off, off), axis=1)
-            g = np.take(self.store_ids, S[np.arange(len(idx)), near])
+            S = self.ring.take(r, axis=0)  # (q, K) store rows
+            off = self.store_centre.take(S, axis=0) - P[idx, None, :]
+            near = np.einsum("ijk,ijk->ij", off, off).argmin(axis=1)
+            g = self.store_ids.take(S[np.arange(len(idx)), near])
             moved = g != faces[idx]
             faces[idx] = g
             idx = idx[moved]
@@ -416,19 +416,19 @@ class _Projector:
     def planes(self, faces):
         """``(N, centre)`` of :func:`_face_planes` for ``faces``."""
         r = self._rows_of(faces)
-        return np.take(self.N, r, axis=0), np.take(self.centre, r, axis=0)
+        return self.N.take(r, axis=0), self.centre.take(r, axis=0)
 
     def closest(self, P, faces):
         """One pass: ``(Q, face)``, the closest point to ``P[i]`` on the faces around ``faces[i]``."""
         r = self._rows_of(faces)  # first: it may grow the tables
-        S = np.take(self.ring, r, axis=0)  # (p, K) store rows
+        S = self.ring.take(r, axis=0)  # (p, K) store rows
         K, nt = S.shape[1], self.store.shape[2]
-        X = np.take(self.store, S.ravel(), axis=1).reshape(15, -1)
-        Q, d = _s._closest_on_triangle_columns(np.repeat(P.T, K * nt, axis=1), X)
-        best = np.argmin(d.reshape(-1, K * nt), axis=1)
+        X = self.store.take(S.ravel(), axis=1).reshape(15, -1)
+        Q, d = _s._closest_on_triangle_columns(P.T.repeat(K * nt, axis=1), X)
+        best = d.reshape(-1, K * nt).argmin(axis=1)
         i = np.arange(len(P))
-        face = np.take(self.store_ids, np.take(S, i * K + best // nt))
-        return np.take(Q, i * (K * nt) + best, axis=1).T, face
+        face = self.store_ids.take(S.take(i * K + best // nt))
+        return Q.take(i * (K * nt) + best, axis=1).T, face
 
     def project(self, P, faces, walks=10):
         """Closest surface points to ``P`` near ``faces``: each pass searches the faces around the
@@ -439,7 +439,7 @@ class _Projector:
         if not len(P):
             return np.array(P, dtype=np.float64).reshape(0, 3), np.asarray(faces, dtype=np.int64).copy()
         Q, f = self.closest(P, faces)
-        moving = np.flatnonzero(f != faces)
+        moving = (f != faces).nonzero()[0]
         for _ in range(walks - 1):
             if not len(moving):
                 break
@@ -455,19 +455,19 @@ def _padded_corners(surface, faces):
     """(f, c) vertex ids of the corners of ``faces`` in order (c the largest face size), the
     rows of smaller faces padded with their last corner."""
     fs = surface.face_starts
-    start = np.take(fs, faces)
-    size = np.take(fs, faces + 1) - start
-    j = np.minimum(np.arange(int(size.max()) if len(faces) else 0), size[:, None] - 1)
-    return np.take(surface.face_verts, start[:, None] + j)
+    start = fs.take(faces)
+    size = fs.take(faces + 1) - start
+    j = np.minimum(np.arange(int(np.maximum.reduce(size)) if len(faces) else 0), size[:, None] - 1)
+    return surface.face_verts.take(start[:, None] + j)
 
 
 def _padded_faces_of(surface, verts):
     """(v, k) the faces around each of ``verts`` (k the largest count), padded with the last one."""
     ip = surface.vf_indptr
-    start = np.take(ip, verts)
-    count = np.take(ip, verts + 1) - start
-    j = np.minimum(np.arange(int(count.max()) if len(verts) else 0), count[:, None] - 1)
-    return np.take(surface.vf_faces, start[:, None] + j)
+    start = ip.take(verts)
+    count = ip.take(verts + 1) - start
+    j = np.minimum(np.arange(int(np.maximum.reduce(count)) if len(verts) else 0), count[:, None] - 1)
+    return surface.vf_faces.take(start[:, None] + j)
 
 
 def _distinct(surface, verts):
@@ -476,7 +476,7 @@ def _distinct(surface, verts):
     mark = surface.scratch()
     i = np.arange(len(verts))
     mark[verts] = i
-    out = verts[np.take(mark, verts) == i]
+    out = verts[mark.take(verts) == i]
     mark[out] = -1
     return out
 
@@ -503,15 +503,15 @@ def _fan_columns(surface, faces):
     ``(c0, c_j+1, c_j+2)`` of each face (t the most a face has), smaller faces padded with
     copies of their last triangle: the store layout of :class:`_Projector`."""
     corners = _padded_corners(surface, faces)
-    size = np.take(surface.face_starts, faces + 1) - np.take(surface.face_starts, faces)
+    size = surface.face_starts.take(faces + 1) - surface.face_starts.take(faces)
     nt = max(corners.shape[1] - 2, 1)
     j = np.minimum(np.arange(nt), size[:, None] - 3)  # (f, t) triangle of each slot
     flat = (np.arange(len(faces)) * corners.shape[1])[:, None] + j
     V = surface.V
     out = np.empty((15, len(faces), nt))
-    out[0:3] = np.take(V, corners[:, 0], axis=0).T[:, :, None]
-    out[3:6] = np.take(V, np.take(corners, flat + 1), axis=0).transpose(2, 0, 1)
-    out[6:9] = np.take(V, np.take(corners, flat + 2), axis=0).transpose(2, 0, 1)
+    out[0:3] = V.take(corners[:, 0], axis=0).T[:, :, None]
+    out[3:6] = V.take(corners.take(flat + 1), axis=0).transpose(2, 0, 1)
+    out[6:9] = V.take(corners.take(flat + 2), axis=0).transpose(2, 0, 1)
     np.subtract(out[3:9], np.concatenate([out[0:3], out[0:3]]), out=out[9:15])
     return out
 
@@ -521,8 +521,8 @@ def _not_in_sorted(x, known):
     searchsorted: np.isin sorts both again)."""
     if not len(known):
         return x
-    pos = np.minimum(np.searchsorted(known, x), len(known) - 1)
-    return x[np.take(known, pos) != x]
+    pos = np.minimum(known.searchsorted(x), len(known) - 1)
+    return x[known.take(pos) != x]
 
 
 def _project(surface, P, faces, walks=10, projector=None):
@@ -538,14 +538,14 @@ def _face_planes(surface, faces):
     the next in corner order, the sums of one ``np.bincount`` per coordinate over the corners."""
     faces = np.asarray(faces, dtype=np.int64)
     corners = _padded_corners(surface, faces)
-    size = np.take(surface.face_starts, faces + 1) - np.take(surface.face_starts, faces)
+    size = surface.face_starts.take(faces + 1) - surface.face_starts.take(faces)
     c = corners.shape[1]
     j = np.arange(c)
     real = j < size[:, None]
     nxt = np.where(j + 1 < size[:, None], j + 1, np.where(real, 0, j))  # padding: itself (zero product)
     V = surface.V
-    A = np.take(V, corners, axis=0).transpose(2, 1, 0)  # (3, c, f)
-    B = np.take(V, np.take_along_axis(corners, nxt, axis=1), axis=0).transpose(2, 1, 0)
+    A = V.take(corners, axis=0).transpose(2, 1, 0)  # (3, c, f)
+    B = V.take(np.take_along_axis(corners, nxt, axis=1), axis=0).transpose(2, 1, 0)
     cr = np.stack([A[1] * B[2] - A[2] * B[1], A[2] * B[0] - A[0] * B[2], A[0] * B[1] - A[1] * B[0]])
     if not real.all():
         A = np.where(real.T, A, 0.0)
@@ -585,14 +585,14 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
     for level in levels:
         P, faces, pinned = _resample(P, faces, pinned, level)
         free = ~pinned
-        if not free.any():
+        if not np.logical_or.reduce(free):
             continue
         P[free], faces[free] = proj.project(P[free], proj.descend(P[free], faces[free]))
         N, C = proj.planes(faces)
-        idx = np.flatnonzero(free)
+        idx = free.nonzero()[0]
         # the steps run on the slice of interior points (views, no gathers) and give the
         # pinned interior points back after each step: the same arithmetic for every free point
-        held = np.flatnonzero(pinned[1:-1])
+        held = pinned[1:-1].nonzero()[0]
         keep = P[1:-1][held].copy()
         inner = P[1:-1]
         hold = len(held) > 0  # (only lines with interior control points hold any)
@@ -602,7 +602,7 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
                 inner[held] = keep
             if it % exact_every == 0 or it == iterations:
                 P[idx], f = proj.project(P[idx], faces[idx])
-                if not np.array_equal(f, faces[idx]):
+                if np.logical_or.reduce(f != faces[idx]):
                     faces[idx] = f
                     N, C = proj.planes(faces)
             else:
