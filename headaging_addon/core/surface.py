@@ -334,15 +334,16 @@ _REGION_TESTS = (
     ((17, 1), (17, -1), (17, 1)),  # degenerate (zero area), no edge region: vertex A
     ((18, 1), (18, 1), (18, 1)),  # inside the face (row 18 holds zeros)
 )
-_NEGATED = np.array(sorted({r for t in _REGION_TESTS for r, sign in t if sign < 0}))  # copied as rows 19...
-_TEST_ROWS = np.array([[r if sign > 0 else 19 + int(np.searchsorted(_NEGATED, r)) for r, sign in
+_NEGATED = np.array(sorted({r for t in _REGION_TESTS for r, sign in t if sign < 0}))  # copied as rows 20...
+_TEST_ROWS = np.array([[r if sign > 0 else 20 + int(np.searchsorted(_NEGATED, r)) for r, sign in
                         (t[k] for t in _REGION_TESTS)] for k in range(3)])  # (3, regions): rows tested "<= 0"
 _DIFF_ROWS = np.array([0, 5, 6, 2]), np.array([1, 7, 1, 7])  # d1-d3, d2-d6, d4-d3, d5-d6
-_T_ROWS = np.array([0, 5])  # d1, d2: the numerators of t on AB and AC
+_NUMERATORS = np.array([0, 5, 12, 15, 16])  # t = d1 / (d1 - d3), d2 / (d2 - d6), e43 / (e43 + e56);
+_DENOMINATORS = np.array([10, 11, 19, 17, 17])  # v = vb / (va + vb + vc), w = vc / (va + vb + vc)
 # barycentric weights (u, v, w) of each region, as rows of the kernel's weight table:
-# 0 zeros, 1 ones, 2..4 t of AB, AC, BC, 5..7 their 1 - t, 8..10 the face's (u, v, w)
-_REGION_WEIGHTS = np.array([(1, 0, 0), (0, 1, 0), (5, 2, 0), (0, 0, 1), (6, 0, 3), (0, 7, 4), (1, 0, 0),
-                            (8, 9, 10)]).T  # (3, regions)
+# 0 zeros, 1 ones, 2..4 t of AB, AC, BC, 5, 6 the face's v, w, 7..9 1 - t of AB, AC, BC, 10 u
+_REGION_WEIGHTS = np.array([(1, 0, 0), (0, 1, 0), (7, 2, 0), (0, 0, 1), (8, 0, 3), (0, 9, 4), (1, 0, 0),
+                            (10, 5, 6)]).T  # (3, regions)
 
 
 def _closest_on_triangle_columns(P, X):
@@ -363,7 +364,7 @@ def _closest_on_triangle_columns(P, X):
     m = P.shape[1]
     corners = X[0:9].reshape(3, 3, m)
     prod = X[9:15].reshape(2, 1, 3, m) * (P - corners)  # (edge ab/ac, corner a/b/c, xyz, m)
-    T = np.empty((19 + len(_NEGATED), m))  # the tested values, rows as in _REGION_TESTS, then negated ones
+    T = np.empty((20 + len(_NEGATED), m))  # the tested values, rows as in _REGION_TESTS, then negated ones
     D = T[0:10].reshape(2, 5, m)  # d1 d3 d5 d1 d3 / d2 d4 d6 d2 d4 (repeats: the areas below)
     np.add(prod[:, :, 0], prod[:, :, 2], out=D[:, 0:3])
     D[:, 0:3] += prod[:, :, 1]
@@ -373,21 +374,22 @@ def _closest_on_triangle_columns(P, X):
     np.add(T[14], T[15], out=T[17])
     T[17] += T[16]  # va + vb + vc
     T[18] = 0.0
-    np.negative(T.take(_NEGATED, axis=0), out=T[19:])
+    np.add(T[12], T[13], out=T[19])  # (d4 - d3) + (d5 - d6)
+    np.negative(T.take(_NEGATED, axis=0), out=T[20:])
     W = np.empty((11, m))  # weight table, rows as in _REGION_WEIGHTS
     W[0], W[1] = 0.0, 1.0
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        np.divide(T.take(_T_ROWS, axis=0), T[10:12], out=W[2:4])  # t on AB, AC
-        np.divide(T[12], T[12] + T[13], out=W[4])  # t on BC
-        np.subtract(1.0, W[2:5], out=W[5:8])
-        np.divide(T[15:17], T[17], out=W[9:11])  # v, w inside
-        np.subtract(1.0, W[9], out=W[8])
-        W[8] -= W[10]
-        hold = T.take(_TEST_ROWS, axis=0) <= 0.0  # (3, regions, m)
-        region = (hold[0] & hold[1] & hold[2]).argmax(axis=0)
-        pick = _REGION_WEIGHTS.take(region, axis=1) * m + np.arange(m)
-        uvw = W.take(pick)  # (3, m)
-        ok = np.isfinite(uvw[0] + uvw[1] + uvw[2])
+    # t on AB, AC, BC and v, w inside; a zero denominator becomes NaN (no warning; the quotient is
+    # not finite either way, so a region that picks it falls back to A as with x / 0)
+    den = T.take(_DENOMINATORS, axis=0)
+    np.divide(T.take(_NUMERATORS, axis=0), np.where(den == 0.0, np.nan, den), out=W[2:7])
+    np.subtract(1.0, W[2:5], out=W[7:10])
+    np.subtract(1.0, W[5], out=W[10])
+    W[10] -= W[6]  # u = (1 - v) - w
+    hold = T.take(_TEST_ROWS, axis=0) <= 0.0  # (3, regions, m)
+    region = (hold[0] & hold[1] & hold[2]).argmax(axis=0)
+    pick = _REGION_WEIGHTS.take(region, axis=1) * m + np.arange(m)
+    uvw = W.take(pick)  # (3, m)
+    ok = np.isfinite(uvw[0] + uvw[1] + uvw[2])
     if not np.logical_and.reduce(ok):
         uvw[:, ~ok] = ((1.0,), (0.0,), (0.0,))
     qa = uvw.reshape(3, 1, m) * corners

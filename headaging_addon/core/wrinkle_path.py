@@ -52,6 +52,7 @@ from . import surface as _s
 from .errors import HeadagingError
 
 DETOURS = (1.1, 1.5, 2.5, 4.0)
+_INT32_MAX, _INT64_MAX = int(np.iinfo(np.int32).max), int(np.iinfo(np.int64).max)
 COINCIDENT_FRACTION = 0.05
 
 
@@ -253,7 +254,7 @@ def _graph_edges(surface, region):
         return empty, empty, np.zeros(0)
     a, b = np.concatenate(rows), np.concatenate(cols)
     key = np.minimum(a, b) * r + np.maximum(a, b)
-    if r * r <= np.iinfo(np.int32).max:
+    if r * r <= _INT32_MAX:
         key = key.astype(np.int32)
     key = np.sort(key, kind="stable")
     key = key[np.concatenate([[True], key[1:] != key[:-1]])].astype(np.int64)
@@ -404,7 +405,8 @@ class _Projector:
             r = self._rows_of(faces[idx])  # first: it may grow the tables
             S = self.ring.take(r, axis=0)  # (q, K) store rows
             off = self.store_centre.take(S, axis=0) - P[idx, None, :]
-            near = np.einsum("ijk,ijk->ij", off, off).argmin(axis=1)
+            off *= off
+            near = (off[:, :, 0] + off[:, :, 1] + off[:, :, 2]).argmin(axis=1)  # squared distances
             g = self.store_ids.take(S[np.arange(len(idx)), near])
             moved = g != faces[idx]
             faces[idx] = g
@@ -490,7 +492,7 @@ def _rings(surface, faces):
     cand.sort(axis=1)
     repeat = np.zeros(cand.shape, bool)
     np.equal(cand[:, 1:], cand[:, :-1], out=repeat[:, 1:])
-    last = np.iinfo(np.int64).max
+    last = _INT64_MAX
     cand[repeat] = last
     cand.sort(axis=1)
     K = max(int(np.count_nonzero((cand != last).any(axis=0))), 1)
