@@ -319,7 +319,7 @@ def plan_refinement(V, face_verts, face_starts, max_edge, *, min_angle_deg=None,
         try:
             np.minimum.at(target, verts, values)
             bis = rb.Bisection(V, face_verts, face_starts, target, nbh, max_new_verts,
-                               candidates=np.unique(verts[np.isfinite(values)])).run()
+                               candidates=rb.sorted_unique(verts[np.isfinite(values)])).run()
         finally:
             target[verts] = np.inf
     if not len(bis.parents):

@@ -54,6 +54,12 @@ def sorted_distinct(a):
     return a[keep]
 
 
+def sorted_unique(a):
+    """``np.unique(a)`` for a 1-D integer ``a``, through numpy's stable sort (timsort; faster than
+    the default sort on the partly ordered few thousand ids met here)."""
+    return sorted_distinct(np.sort(a, kind="stable"))
+
+
 def unique_inverse(a):
     """``np.unique(a, return_inverse=True)`` for a 1-D integer ``a`` (through a stable argsort,
     several times faster than numpy's default sort on a few thousand int64 in numpy 1.26)."""
@@ -162,7 +168,7 @@ class Neighbourhood:
         known."""
         verts = not_in_sorted(verts, self.covered)
         if not distinct:
-            verts = np.unique(verts)
+            verts = sorted_unique(verts)
         if not len(verts):
             return
         self.covered = merge_sorted(self.covered, verts)  # disjoint: the union
@@ -171,7 +177,7 @@ class Neighbourhood:
             faces = self.vc_faces[ranges(lo, self.vc_indptr[verts + 1] - lo)]
         else:
             faces = np.searchsorted(self.fs, self._corners_around(verts), side="right") - 1
-        faces = not_in_sorted(np.unique(faces), self.known)
+        faces = not_in_sorted(sorted_unique(faces), self.known)
         if not len(faces):
             return
         self.known = merge_sorted(self.known, faces)  # disjoint: the union
@@ -271,9 +277,11 @@ class Bisection:
         base = np.minimum(ids, self.n - 1)
         X, tgt = rows(self.V, base), self.target[base]
         new = np.flatnonzero(ids >= self.n)
-        if len(new):
+        if len(new):  # coordinate by coordinate through flat views (cheaper than a scatter of rows)
             j = ids[new] - self.n
-            X[new], tgt[new] = rows(self.P.pos, j), self.P.tgt[j]
+            flat, pos, at, j3 = X.reshape(-1), self.P.pos.reshape(-1), 3 * new, 3 * j
+            flat[at], flat[at + 1], flat[at + 2] = pos[j3], pos[j3 + 1], pos[j3 + 2]
+            tgt[new] = self.P.tgt[j]
         return X, tgt
 
     def local_weights(self, ids, faces, places):
@@ -337,7 +345,8 @@ class Bisection:
 
     def _attach(self, edges, tris):
         """Record that triangles ``tris`` use ``edges`` (pairs in a deterministic order)."""
-        order = np.argsort(edges, kind="stable")
+        # a stable sort; ids below 2**16 let numpy use its radix sort
+        order = np.argsort(edges.astype(np.uint16) if self.E.size <= 1 << 16 else edges, kind="stable")
         edges, tris = edges[order], tris[order]
         first = np.searchsorted(edges, edges, side="left")
         t = rows(self.E.tri, edges)
@@ -475,7 +484,7 @@ class Bisection:
                     lo, hi = E.v[look[np.argmax(counts > 2)]]
                     raise MeshError(f"edge {lo}-{hi} is used by {counts.max()} faces (non-manifold) "
                                     "where the mesh must be refined")
-                self._activate(not_in_sorted(np.unique(faces), self._faces_sorted))
+                self._activate(not_in_sorted(sorted_unique(faces), self._faces_sorted))
             tris = rows(E.tri, fresh).reshape(-1)
             fresh = self._unmarked(self._longest(tris[tris >= 0]))
 
