@@ -31,8 +31,9 @@ Design (Skorkovská et al. 2017 only say "the user picks the endpoints"; the res
    curve-shortening flow: the coarse levels straighten the graph path's overall bends, the
    fine ones its zig-zag, and a path between two control points tends to the surface
    geodesic that the graph path approximated. The projections use tables built once per
-   line for the faces around the graph path (:class:`_Projector`); they give bit for bit
-   what a fresh search around each point's face gives, in less time.
+   line for the faces around the graph path and the straight chords between the control
+   points, grown as points walk off them (:class:`_Projector`); they give bit for bit what a
+   fresh search around each point's face gives, in less time.
 4. **Through interior control points** the stretches would meet at a corner; a Hermite blend
    (:func:`round_controls`) bends each stretch so the line passes every control point with
    one tangent (the mean of the incoming and outgoing directions): C1 along its whole length.
@@ -304,12 +305,15 @@ class _Projector:
     faces, finds the closest point on each and keeps the first smallest distance of each point:
     the same triangles in the same order, the same arithmetic and the same tie-break as
     :func:`.surface.closest_on_faces` (copies never come before their original), so bit-for-bit
-    the same results, without rebuilding the candidates on every pass. Rings are built for the
-    faces around the graph path and ``prefetch_rings`` rings beyond, and again with rings ahead
-    when a point walks onto a face that has none yet.
+    the same results, without rebuilding the candidates on every pass. The tables are caches
+    (what they hold never changes a result, only the time): :meth:`prime` fills them for given
+    faces and ``prime_rings`` rings beyond (for a line: the faces of its graph path and those
+    nearest to the straight chords between its control points, where the shortened line tends to
+    go); a point that walks onto a face without a ring adds it with ``prefetch_rings`` rings ahead.
     """
 
-    prefetch_rings = 3
+    prime_rings = 1
+    prefetch_rings = 2
 
     def __init__(self, surface):
         self.surface = surface
@@ -332,8 +336,15 @@ class _Projector:
             miss = np.unique(faces[~hit])
         else:
             miss = np.unique(faces)
-        self._grow(miss)
+        self._grow(miss, self.prefetch_rings)
         return self.known.searchsorted(faces)
+
+    def prime(self, faces):
+        """Build the tables for ``faces`` and ``prime_rings`` rings around them."""
+        faces = np.unique(np.asarray(faces, dtype=np.int64))
+        miss = _not_in_sorted(faces, self.known)
+        if len(miss):
+            self._grow(miss, self.prime_rings)
 
     def _add_to_store(self, faces):
         """Add the sorted new ``faces`` to the store."""
@@ -359,13 +370,13 @@ class _Projector:
         self.store = np.ascontiguousarray(np.concatenate([store, tri], axis=1)[:, order])  # (take needs it)
         self.ring = inverse[self.ring]
 
-    def _grow(self, miss):
+    def _grow(self, miss, rings):
         surface = self.surface
         nf = len(surface.face_starts)
         rows = miss
-        if self.prefetch_rings:  # grow ahead: the points walk on across the faces
+        if rings:  # grow ahead: the points walk on across the faces
             verts = _distinct(surface, _padded_corners(surface, miss).ravel())
-            for _ in range(self.prefetch_rings - 1):
+            for _ in range(rings - 1):
                 faces = _padded_faces_of(surface, verts).ravel()
                 verts = _distinct(surface, _padded_corners(surface, faces).ravel())
             rows = _s.unique_ints(_padded_faces_of(surface, verts).ravel(), nf)
@@ -645,6 +656,18 @@ def round_controls(surface, P, faces, controls, projections=20, *, projector=Non
     return P, faces
 
 
+def _chord_faces(surface, Q):
+    """A face at the vertex nearest to each point of the straight chords between consecutive
+    control points ``Q``, sampled about an edge length apart: where a shortened line tends to
+    go (used only to fill the projector's tables ahead)."""
+    pts = []
+    for a, b in zip(Q[:-1], Q[1:]):
+        n = int(np.linalg.norm(b - a) / surface.edge_length) + 2
+        pts.append(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
+    _, near = surface.tree.query(np.concatenate(pts))
+    return surface.vf_faces.take(surface.vf_indptr.take(near))
+
+
 def wrinkle_path(surface, points=None, vertices=None, *, tolerance=None, spacing=None, iterations=12,
                  name="wrinkle"):
     """The smoothed surface line of one wrinkle (see the module notes for every rule).
@@ -677,7 +700,7 @@ def wrinkle_path(surface, points=None, vertices=None, *, tolerance=None, spacing
         spacing = float(np.median(steps)) if len(steps) else surface.edge_length
     spacing = max(float(spacing), 0.05 * surface.edge_length)
     proj = _Projector(surface)
-    proj.planes(Gf)  # one table for the faces around the graph path (grows when points walk off it)
+    proj.prime(np.concatenate([Gf, _chord_faces(surface, Q)]))
     P, faces, controls = smooth_on_surface(surface, G.copy(), Gf, pinned, spacing, iterations, projector=proj)
     P, faces = round_controls(surface, P, faces, controls, projector=proj)
     return WrinklePath(points=P, faces=faces, controls=controls, graph_points=G, visited=visited)

@@ -24,6 +24,9 @@ class DirectProjector:
     def descend(self, P, faces):
         return np.array(faces, dtype=np.int64)  # no centroid walk: the exact walk does it all
 
+    def prime(self, faces):
+        pass  # no tables
+
     def project(self, P, faces, walks=10):
         faces = np.asarray(faces, dtype=np.int64)
         for _ in range(walks):
