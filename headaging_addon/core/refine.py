@@ -66,10 +66,14 @@ Cost: the work grows with the refined region, not the mesh. Pass ``topology=prep
 as a pair ``(vertices, targets)`` to make a plan cost independent of the mesh size (with an (n,)
 ``max_edge`` array, two vectorised passes over it remain); without ``topology`` each plan does a
 few vectorised O(corners) scans and hashes the face arrays. Measured (bench_wrinkle, 1M-vertex
-grid, 5 077 new vertices in 4 rounds, smooth placement, loaded 2-core machine): about 13 ms CPU a
-plan. The arrays are a few thousand rows long, so the cost is mostly the number of numpy calls and
-their kind: 2-D row gathers go through ``np.take`` (:func:`.refine_bisect.rows`, 3-4x faster than
-fancy indexing in numpy 1.26), broadcast ``np.where`` and per-round sorts are avoided.
+grid, 5 077 new vertices in 4 rounds, smooth placement, loaded 2-core machine): about 9.5 ms CPU a
+plan (12.5 ms before the rework of Dec 2026, with byte-identical plans). The arrays are a few
+thousand rows long, so the cost is the number of numpy calls and their kind (numpy 1.26): 2-D row
+gathers go through ``np.take`` (:func:`.refine_bisect.rows`, 3-4x faster than fancy indexing);
+geometry runs coordinate by coordinate on (coordinate, corner, item) arrays, since operations on
+(k, 3) arrays with their short inner loops cost several times more; sorts are stable sorts, which
+numpy's timsort finishes in O(n) on the sorted runs that most inputs here come in (its default
+quicksort does not), and radix sorts for 16-bit ids; scatters of rows are avoided.
 """
 
 from __future__ import annotations

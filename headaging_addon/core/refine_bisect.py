@@ -335,13 +335,14 @@ class Bisection:
             fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(changed[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
 
-    def _new_base_edges(self, lo, hi, base):
-        """Append the edges ``(lo, hi)`` (lo < hi) between base vertices; returns their ids."""
-        values = dict(v=np.stack([lo, hi], axis=1), len=lengths(rows(self.V, lo), rows(self.V, hi)),
-                      tgt=np.minimum(self.target[lo], self.target[hi]), key=(lo << _SHIFT) | hi)
-        if base:
-            values["base"] = True
-        return self.E.append(**values)  # tri -1, alive, not checked nor marked (nor base): the defaults
+    def _new_base_edges(self, lo, hi, n_diagonals):
+        """Append the edges ``(lo, hi)`` (lo < hi) between base vertices, the first ``n_diagonals`` of
+        them quad diagonals, the others edges of the base mesh; returns their ids."""
+        base = np.ones(len(lo), bool)
+        base[:n_diagonals] = False
+        return self.E.append(v=np.stack([lo, hi], axis=1), len=lengths(rows(self.V, lo), rows(self.V, hi)),
+                             tgt=np.minimum(self.target[lo], self.target[hi]), key=(lo << _SHIFT) | hi,
+                             base=base)  # tri -1, alive, not checked nor marked: the defaults
 
     def _attach(self, edges, tris):
         """Record that triangles ``tris`` use ``edges`` (pairs in a deterministic order)."""
@@ -430,16 +431,20 @@ class Bisection:
         is_diag = np.zeros((len(tri), 3), bool)
         is_diag[first[quad], 2] = is_diag[first[quad] + 1, 0] = True
         tri_edge = np.empty((len(tri), 3), np.int64)
-        a, b = tri[first[quad], 2], tri[first[quad], 0]
-        tri_edge[first[quad], 2] = tri_edge[first[quad] + 1, 0] = self._new_base_edges(
-            np.minimum(a, b), np.maximum(a, b), False)
         keys = edge_keys(tri[~is_diag], tri[:, [1, 2, 0]][~is_diag])
         at = np.minimum(np.searchsorted(self.base_keys, keys), max(len(self.base_keys) - 1, 0))
         known = self.base_keys[at] == keys if len(self.base_keys) else np.zeros(len(keys), bool)
         ids = np.empty(len(keys), np.int64)
         ids[known] = self.base_ids[at[known]]
         fresh, inv = unique_inverse(keys[~known])
-        fresh_ids = self._new_base_edges(*key_vertices(fresh), True)
+        # new edges, in this order: the quads' diagonals, then the base edges met for the first time
+        a, b = tri[first[quad], 2], tri[first[quad], 0]
+        fresh_lo, fresh_hi = key_vertices(fresh)
+        n_diag = len(a)
+        new_ids = self._new_base_edges(np.concatenate([np.minimum(a, b), fresh_lo]),
+                                       np.concatenate([np.maximum(a, b), fresh_hi]), n_diag)
+        tri_edge[first[quad], 2] = tri_edge[first[quad] + 1, 0] = new_ids[:n_diag]
+        fresh_ids = new_ids[n_diag:]
         ids[~known] = fresh_ids[inv.reshape(-1)]
         tri_edge[~is_diag] = ids
         all_keys = np.concatenate([self.base_keys, fresh])

@@ -70,3 +70,77 @@ def test_added_faces_are_grouped_by_source_in_creation_order():
                                                    target[np.isfinite(target)]),
                                        topology=refine.prepare_refinement(len(V), fv, fs), smooth=smooth)
         assert again.to_dict() == plan.to_dict()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sorted_set_helpers_match_numpy(seed):
+    rng = np.random.default_rng(seed)
+    a = rng.integers(0, 50, rng.integers(0, 300))
+    assert np.array_equal(rb.sorted_unique(a), np.unique(a))
+    assert np.array_equal(rb.sorted_distinct(np.sort(a)), np.unique(a))
+    got, inverse = rb.unique_inverse(a)
+    want, want_inverse = np.unique(a, return_inverse=True)
+    assert np.array_equal(got, want) and np.array_equal(inverse, want_inverse)
+    left = np.unique(rng.integers(0, 1000, 60))
+    right = np.setdiff1d(np.unique(rng.integers(0, 1000, 60)), left)
+    assert np.array_equal(rb.merge_sorted(left, right), np.union1d(left, right))
+
+
+def test_distinct_corners_flags_faces_that_repeat_a_vertex():
+    faces = [[0, 1, 2], [3, 4, 3], [5, 6, 7, 8], [9, 10, 11, 9], [12, 13, 13, 14], [15, 16, 17, 18, 15]]
+    fv, fs = mesh.faces_from_lists(faces)
+    sizes = np.diff(fs)
+    # n-gons: only their first four corners are looked at
+    want = [len(set(f[:4])) == len(f[:4]) for f in faces]
+    assert rb._distinct_corners(fv, fs[:-1], sizes).tolist() == want
+
+
+def test_corner_angles_are_the_interior_angles():
+    rng = np.random.default_rng(4)
+    P = rng.normal(size=(40, 4, 3))
+    got = rb.polygon_angles(P)
+    for s in range(4):
+        u, w = P[:, (s + 1) % 4] - P[:, s], P[:, (s - 1) % 4] - P[:, s]
+        cos = np.einsum("ij,ij->i", u, w) / np.linalg.norm(u, axis=1) / np.linalg.norm(w, axis=1)
+        assert np.allclose(got[:, s], np.degrees(np.arccos(cos)), atol=1e-9)
+    assert np.array_equal(np.degrees(rb.polygon_angles(P, radians=True)), got)
+
+
+def _outer_by_hand(fv, fs, a, b):
+    """a' beyond a on the mesh line through a-b, straight from the definition (-1: none)."""
+    faces = [list(fv[fs[i]:fs[i + 1]]) for i in range(len(fs) - 1)]
+    around = [f for f in faces if a in f]
+    if len(around) != 4 or any(len(f) != 4 for f in around):
+        return -1
+    pairs = [(f[(f.index(a) + 1) % 4], f[(f.index(a) - 1) % 4]) for f in around]
+    entries = [v for p in pairs for v in p]
+    ring = sorted(set(entries))
+    if len(ring) != 4 or any(entries.count(v) != 2 for v in ring) or b not in ring:
+        return -1
+    mates = {x for p in pairs if b in p for x in p if x != b}
+    if len(mates) != 2:
+        return -1
+    return (set(ring) - mates - {b}).pop()
+
+
+def test_outer_neighbours_follow_their_definition():
+    # a quad grid with one vertex of valence 3 (two quads merged), a triangle and a flipped quad
+    n = 6
+    idx = np.arange(n * n).reshape(n, n)
+    quads = [[idx[i, j], idx[i, j + 1], idx[i + 1, j + 1], idx[i + 1, j]] for i in range(n - 1) for j in range(n - 1)]
+    quads[7] = quads[7][::-1]
+    faces = quads[:12] + [[quads[12][0], quads[12][1], quads[12][2]], [quads[12][0], quads[12][2], quads[12][3]]]
+    faces += quads[13:]
+    fv, fs = mesh.faces_from_lists(faces)
+    nbh = rb.Neighbourhood(n * n, fv, fs)
+    corners = np.arange(len(fv))
+    face = np.repeat(np.arange(len(fs) - 1), np.diff(fs))
+    nxt = np.where(corners + 1 == fs[face + 1], fs[face], corners + 1)
+    edges = np.stack([fv[corners], fv[nxt]], axis=1)
+    verts, at = rb.unique_inverse(edges.reshape(-1))
+    rings, opposites = rs._rings(nbh, fv, fs, verts)
+    out_a, out_b = rs._outer_neighbours(rings, opposites, edges, at.reshape(-1, 2))
+    want_a = [_outer_by_hand(fv, fs, a, b) for a, b in edges]
+    want_b = [_outer_by_hand(fv, fs, b, a) for a, b in edges]
+    assert out_a.tolist() == want_a and out_b.tolist() == want_b
+    assert 0 < np.count_nonzero(out_a >= 0) < len(edges)  # some defined, some not
