@@ -252,17 +252,16 @@ def set_wrinkles_from_spec(obj, entries):
 # ----------------------------------------------------------------------------- record storage
 
 _PACK_MIN = 64  # shorter lists stay readable JSON
-RECORD_ZLIB_LEVEL = 1  # see _packed_array
+RECORD_ZLIB_LEVEL = 1  # see _deflate_entries
+_THREADED_BYTES = 1 << 20  # records with more array bytes are deflated on two threads
 _BLOB = "@headaging-b64@"  # placeholder for a base64 text while the JSON around it is written
 
 
-def _packed_array(arr):
-    """``{"__ndarray__": dtype, "codec": "zlib", "b64": text}`` of a 1-D numeric array: the bytes in
-    the smallest exact dtype of float16/32/64 or int32/int64 (refinement weights are mostly dyadic:
-    float16 or float32 holds them exactly, and every reader's ``np.frombuffer`` takes any of these),
-    deflated at zlib level 1, then base64. Level 1 because the record is written on every Apply
-    Aging: on the demo head's record (43.6 MB of arrays) it gives 5.9 MB in 0.19 s, where level 6
-    gives 4.2 MB in 0.9 s. Records without ``"codec"`` (earlier versions) still load."""
+def _raw_entry(arr):
+    """``{"__ndarray__": dtype, "codec": "zlib", "raw": bytes}`` of a 1-D numeric array, in the
+    smallest exact dtype of float16/32/64 or int32/int64 (refinement weights are mostly dyadic:
+    float16 or float32 holds them exactly, and every reader's ``np.frombuffer`` takes any of these);
+    :func:`_deflate_entries` turns ``raw`` into the stored ``b64`` text."""
     arr = np.asarray(arr).reshape(-1)
     if arr.dtype.kind == "f":  # NaN compares unequal: kept as float64
         dtype = "<f8"
@@ -271,14 +270,45 @@ def _packed_array(arr):
     else:
         small = not len(arr) or (arr.min() >= -2**31 and arr.max() < 2**31)
         dtype = "<i4" if small else "<i8"
-    raw = zlib.compress(np.ascontiguousarray(arr, dtype=dtype).tobytes(), RECORD_ZLIB_LEVEL)
-    return {"__ndarray__": dtype, "codec": "zlib", "b64": base64.b64encode(raw).decode("ascii")}
+    return {"__ndarray__": dtype, "codec": "zlib", "raw": np.ascontiguousarray(arr, dtype=dtype).tobytes()}
 
 
-def _packed_or_list(arr):
-    """A 1-D array as :func:`_pack` would store its list: packed when long, else a plain list."""
+def _deflate_entries(entries):
+    """Replace each entry's ``raw`` bytes by ``b64``: deflated at zlib level 1, then base64.
+
+    Level 1 because the record is written on every Apply Aging: on the demo head's record (43.6 MB
+    of arrays) it gives 5.9 MB in 0.19 s, where level 6 gives 4.2 MB in 0.9 s. zlib lets go of
+    the GIL, so a big record's arrays are deflated on two threads (59 -> 34 ms for the sample
+    head with 10 wrinkles). Records without ``"codec"`` (earlier versions) still load."""
+    def deflate(entry):
+        return zlib.compress(entry.pop("raw"), RECORD_ZLIB_LEVEL)
+
+    if sum(len(e["raw"]) for e in entries) > _THREADED_BYTES:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            raws = list(pool.map(deflate, entries))
+    else:
+        raws = [deflate(e) for e in entries]
+    for entry, raw in zip(entries, raws):
+        entry["b64"] = base64.b64encode(raw).decode("ascii")
+    return entries
+
+
+def _packed_array(arr):
+    """``{"__ndarray__": dtype, "codec": "zlib", "b64": text}`` of a 1-D numeric array
+    (:func:`_raw_entry`, :func:`_deflate_entries`)."""
+    return _deflate_entries([_raw_entry(arr)])[0]
+
+
+def _packed_or_list(arr, pending):
+    """A 1-D array as :func:`_pack` would store its list: packed when long (its entry added to
+    ``pending`` for :func:`_deflate_entries`), else a plain list."""
     arr = np.asarray(arr).reshape(-1)
-    return _packed_array(arr) if len(arr) >= _PACK_MIN else arr.tolist()
+    if len(arr) < _PACK_MIN:
+        return arr.tolist()
+    pending.append(_raw_entry(arr))
+    return pending[-1]
 
 
 def _pack(x, blobs=None):
@@ -316,22 +346,28 @@ def packed_aging_record(aging):
         corner_weights=sparse.csr_matrix((0, plan.corner_weights.shape[1])))
     bare_aging = dataclasses.replace(aging, plan=bare, erosion=np.zeros(len(aging.erosion)), _moved=None)
     record = bare_aging.to_dict()
-    out = {}
+    out, pending = {}, []
+
+    def entry(arr):
+        pending.append(_raw_entry(arr))
+        return pending[-1]
+
     for key, value in record["plan"].items():
         real = getattr(plan, key, None)
         if isinstance(value, list) and isinstance(real, np.ndarray):
-            out[key] = _packed_array(real)
+            out[key] = entry(real)
         elif isinstance(value, dict) and sparse.issparse(real):
             real = real.tocsr()
             real.sort_indices()  # as the core's to_dict writes it
-            out[key] = {k: (_packed_array(getattr(real, k)) if isinstance(getattr(real, k, None), np.ndarray)
+            out[key] = {k: (entry(getattr(real, k)) if isinstance(getattr(real, k, None), np.ndarray)
                             else list(real.shape) if k == "shape" else v) for k, v in value.items()}
         else:
             out[key] = value
     record["plan"] = out
     moved = np.flatnonzero(aging.erosion)
-    record["erosion"].update(indices=_packed_or_list(moved),
-                             values=_packed_or_list(np.asarray(aging.erosion, dtype=np.float64)[moved]))
+    record["erosion"].update(indices=_packed_or_list(moved, pending),
+                             values=_packed_or_list(np.asarray(aging.erosion, dtype=np.float64)[moved], pending))
+    _deflate_entries(pending)
     return record
 
 
@@ -356,8 +392,9 @@ def encode_record(record):
     """The aging record (``WrinkleAging.to_dict()``) as the compact text stored on objects.
 
     Long numeric lists become base64 of deflated little-endian float16/32/64 or int32/int64 bytes
-    (exact, faster to write than JSON number text and about 7x smaller: :func:`_packed_array`); :func:`decode_record` gives back the same dict. The base64 texts
-    are put into the JSON after it is written (the encoder would scan megabytes of them for
+    (exact, faster to write than JSON number text, and 4-6x smaller than undeflated base64 on the
+    sample heads: :func:`_raw_entry`, :func:`_deflate_entries`); :func:`decode_record` gives back
+    the same dict. The base64 texts are put into the JSON after it is written (the encoder would scan megabytes of them for
     characters to escape; base64 has none).
     """
     blobs = []
@@ -517,7 +554,10 @@ def is_wrinkle_key(name):
 def _sparse(erosion):
     nz = np.flatnonzero(erosion)
     values = np.asarray(erosion, dtype=np.float64)[nz]
-    return {"indices": _packed_or_list(nz), "values": _packed_or_list(values)}
+    pending = []
+    out = {"indices": _packed_or_list(nz, pending), "values": _packed_or_list(values, pending)}
+    _deflate_entries(pending)
+    return out
 
 
 def record_groups(record, aging):
