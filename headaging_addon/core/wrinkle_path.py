@@ -412,7 +412,7 @@ class _Projector:
         far from their face (new samples between far-apart old ones)."""
         faces = np.array(faces, dtype=np.int64)
         idx = np.arange(len(P))
-        for _ in range(steps):
+        for _ in range(steps if len(P) else 0):
             r = self._rows_of(faces[idx])  # first: it may grow the tables
             S = self.ring.take(r, axis=0)  # (q, K) store rows
             off = self.store_centre.take(S, axis=0) - P[idx, None, :]

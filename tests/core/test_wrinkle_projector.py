@@ -262,5 +262,8 @@ def test_unique_ints_in_both_widths():
 
 def test_projecting_no_points_gives_empty_arrays():
     V, fv, fs = mixed_grid(4)
-    Q, f = wp._Projector(prepare_surface(V, fv, fs)).project(np.zeros((0, 3)), np.zeros(0, np.int64))
+    proj = wp._Projector(prepare_surface(V, fv, fs))
+    Q, f = proj.project(np.zeros((0, 3)), np.zeros(0, np.int64))
     assert Q.shape == (0, 3) and f.shape == (0,) and f.dtype == np.int64
+    f = proj.descend(np.zeros((0, 3)), np.zeros(0, np.int64))
+    assert f.shape == (0,) and f.dtype == np.int64
