@@ -299,7 +299,7 @@ def _old_style_text(record):
     return json.dumps(pack(record))
 
 
-def test_records_of_every_format_load(fresh_blend, hm08_dir):
+def test_records_of_every_format_load(fresh_blend, hm08_dir, monkeypatch):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     add_forehead(obj)
@@ -317,6 +317,11 @@ def test_records_of_every_format_load(fresh_blend, hm08_dir):
         plan = ws.load_aging(source).plan
         np.testing.assert_array_equal(plan.face_verts, plan_of(obj).face_verts)
         assert (plan.corner_weights != plan_of(obj).corner_weights).nnz == 0
+    aging = ws.load_aging(text)
+    serial = ws.encode_record(ws.packed_aging_record(aging))
+    monkeypatch.setattr(ws, "_THREADED_BYTES", 0)  # the same text when deflated on two threads
+    assert ws.encode_record(ws.packed_aging_record(aging)) == serial
+    assert ws.decode_record(serial) == {k: v for k, v in record.items() if k != "groups"}
     with pytest.raises(HeadagingError, match="unknown codec 'zstd'"):
         ws.decode_record(text.replace('"codec":"zlib"', '"codec":"zstd"', 1))
     # a wrinkle name that looks like the encoder's placeholder does not confuse it
