@@ -620,7 +620,11 @@ def smooth_on_surface(surface, P, faces, pinned, spacing, iterations=12, step=0.
                     N, C = proj.planes(faces)
             else:
                 Ni = N[1:-1]
-                inner -= np.einsum("ij,ij->i", inner - C[1:-1], Ni)[:, None] * Ni
+                h = inner - C[1:-1]
+                h *= Ni
+                off = h[:, 0] + h[:, 2]  # (x0 n0 + x2 n2) + x1 n1, the order numpy 1.26's einsum takes
+                off += h[:, 1]
+                inner -= off[:, None] * Ni
                 if hold:
                     inner[held] = keep
     return P, faces, np.flatnonzero(pinned)
