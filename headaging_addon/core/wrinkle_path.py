@@ -165,10 +165,7 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
     va, vb = _face_vertices(surface, fa), _face_vertices(surface, fb)
     V = surface.V
     straight = float(np.linalg.norm(b - a))
-    h = max(
-        np.linalg.norm(V[va] - np.roll(V[va], 1, axis=0), axis=1).max(),
-        np.linalg.norm(V[vb] - np.roll(V[vb], 1, axis=0), axis=1).max(),
-    )
+    h = max(_longest_side(V.take(va, axis=0)), _longest_side(V.take(vb, axis=0)))
     visited = 0
     for k in DETOURS:
         bound = k * straight + 2.0 * h
@@ -266,9 +263,21 @@ def _graph_edges(surface, region):
     return lo, hi, np.maximum(np.sqrt(d[0] + d[1] + d[2]), 1e-300)  # (row_norms' sum; no explicit zeros)
 
 
+def _longest_side(X):
+    """The longest side of the polygon with corners ``X`` (k, 3)."""
+    return float(np.maximum.reduce(_s.row_norms(X - np.concatenate([X[-1:], X[:-1]]))))
+
+
 def _near_both(X, a, b, bound):
     """``|x - a| + |x - b| <= bound`` for the rows of ``X``: the path search's ellipsoid."""
     return _s.row_norms(X - a) + _s.row_norms(X - b) <= bound
+
+
+def _median(x):
+    """``np.median`` of a 1-d array (the same value: the middle one, or the mean of the two)."""
+    x = np.sort(x)
+    n = len(x)
+    return float(x[n // 2]) if n % 2 else float((x[n // 2 - 1] + x[n // 2]) / 2)
 
 
 def _resample(P, faces, pinned, spacing):
@@ -701,7 +710,7 @@ def wrinkle_path(surface, points=None, vertices=None, *, tolerance=None, spacing
         # those zero steps, or the median (and the number of smoothing samples) collapses
         steps = _s.row_norms(np.diff(G, axis=0))
         steps = steps[steps > 1e-6 * surface.edge_length]
-        spacing = float(np.median(steps)) if len(steps) else surface.edge_length
+        spacing = _median(steps) if len(steps) else surface.edge_length
     spacing = max(float(spacing), 0.05 * surface.edge_length)
     proj = _Projector(surface)
     proj.prime(np.concatenate([Gf, _chord_faces(surface, Q)]))

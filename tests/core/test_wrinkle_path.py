@@ -172,3 +172,14 @@ def test_graph_edges_are_local_graph_edges(which, request):
             np.testing.assert_array_equal(x, y)
         sizes.append(len(ours[0]))
     assert max(sizes) > 100
+
+
+def test_path_helpers_give_numpys_values():
+    from headaging_addon.core.wrinkle_path import _longest_side, _median
+
+    rng = np.random.default_rng(6)
+    for n in range(1, 60):
+        x = rng.random(n) * 10.0 ** rng.uniform(-5, 5)
+        assert _median(x) == float(np.median(x))
+        X = rng.normal(size=(3 + n % 3, 3))
+        assert _longest_side(X) == float(np.linalg.norm(X - np.roll(X, 1, axis=0), axis=1).max())
