@@ -365,7 +365,7 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     """Turn a finished :class:`refine_bisect.Bisection` into a :class:`RefinementPlan`."""
     order = np.argsort(bis.faces, kind="stable")  # distinct, in a few sorted runs
     faces = bis.faces[order]
-    at = np.searchsorted(faces, bis.T.view("src"))  # each triangle's face, as its place in ``faces``
+    at = rb.places_in(faces, bis.T.view("src"))  # each triangle's face, as its place in ``faces``
     changed = np.bincount(at, minlength=len(faces)) > bis.init_tris[order]
     removed = faces[changed]
     rows = np.flatnonzero(changed[at])
@@ -377,7 +377,7 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     rows = rows[np.argsort(key, kind="stable")]
     tri, source = rb.rows(bis.T.view("v"), rows), bis.T.view("src")[rows]
     W = refine_smooth.smooth_weights(bis, n, fv, fs, faces) if smooth else _weights(bis, n, fv, fs)
-    corner_w = _corner_weights(bis, tri, rows, source, fv, fs)
+    corner_w = _corner_weights(bis, rows, source, fv, fs)
     edges = rb.rows(bis.T.view("e"), rows)
     L = bis.E.len[edges]
     lo01, hi01 = np.minimum(L[:, 0], L[:, 1]), np.maximum(L[:, 0], L[:, 1])
@@ -438,13 +438,13 @@ def _weights(bis, n, fv, fs):
     return out
 
 
-def _corner_weights(bis, tri, rows, source, fv, fs):
+def _corner_weights(bis, rows, source, fv, fs):
     """(3t, k) CSR: every corner of the added triangles over the corners of its source face.
 
     Each new vertex carries its weights over the corners of the one or two base faces it lies in,
     so a corner takes those of its own face (a vertex on a UV seam gets each side's UVs).
     """
-    local = bis.local_weights(tri.reshape(-1), np.repeat(source, 3), rb.rows(bis.T.place, rows).reshape(-1))
+    local = rb.rows(bis.W.w, rb.rows(bis.T.wrow, rows).reshape(-1))
     flat = local.reshape(-1)
     used = np.flatnonzero(flat > 0)  # row-major: rows in order, slots ascending
     row = used // rb.SUPPORT

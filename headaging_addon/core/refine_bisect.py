@@ -73,6 +73,16 @@ def unique_inverse(a):
     return s[first], inverse
 
 
+def places_in(pool, values):
+    """``np.searchsorted(pool, values)`` for ``values`` all drawn from the sorted distinct int ``pool``:
+    through a table over the pool's range when that is compact (no binary search), else searchsorted."""
+    if len(pool) and pool[-1] - pool[0] < 32 * len(pool) + 1024:
+        table = np.empty(pool[-1] - pool[0] + 1, np.int64)
+        table[pool - pool[0]] = np.arange(len(pool))
+        return table[values - pool[0]]
+    return np.searchsorted(pool, values)
+
+
 def edge_keys(a, b):
     """Key of the undirected edges ``(a, b)`` (int64 arrays of equal shape)."""
     return (np.minimum(a, b) << _SHIFT) | np.maximum(a, b)
@@ -201,12 +211,14 @@ class Columns:
     :meth:`append`: the appended rows then hold the default. Rows past ``size`` hold no data.
     """
 
+    initial_rows = 16384  # np.empty: pages are only touched when rows are written
+
     def __init__(self, **spec):  # name -> (row shape, dtype) or (row shape, dtype, default)
         self._spec = {name: (s[0], s[1], s[2] if len(s) > 2 else None) for name, s in spec.items()}
         self._defaults = [(name, s[2]) for name, s in self._spec.items() if s[2] is not None]
         self.size = 0
         for name, (shape, dtype, _) in self._spec.items():
-            setattr(self, name, np.empty((4096,) + shape, dtype))
+            setattr(self, name, np.empty((self.initial_rows,) + shape, dtype))
 
     def append(self, **values):
         """Append rows (values for every column without a default); returns their indices."""
@@ -236,8 +248,8 @@ class Bisection:
     """Conforming longest-edge bisection of the faces around finite targets.
 
     ``T`` holds triangles: ``v`` (3 global vertex ids, source winding), ``e`` (id of edge
-    ``(v[i], v[i+1])`` per slot), ``src`` (base face), ``best`` (slot of the longest edge), ``place``
-    (per slot: a base vertex's corner place 0..3 in ``src``; -1 for a new vertex).
+    ``(v[i], v[i+1])`` per slot), ``src`` (base face), ``best`` (slot of the longest edge), ``wrow``
+    (per slot: the row of ``W`` that holds the weights of its vertex over the corners of ``src``).
     ``E`` holds edges: ``v`` (lo, hi), ``tri`` (up to two triangles, -1 = none), ``len``, ``tgt``,
     ``key``, ``alive`` (not yet halved), ``base`` (an edge of a base face, not a quad diagonal or a
     half), ``checked`` (its faces in the base mesh were looked up) and ``marked``. ``P`` holds new
@@ -256,7 +268,7 @@ class Bisection:
         self.nbh = neighbourhood
         self.max_new = int(max_new_verts)
         i64 = np.int64
-        self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64, 0), place=((3,), i64))
+        self.T = Columns(v=((3,), i64), e=((3,), i64), src=((), i64), best=((), i64, 0), wrow=((3,), i64))
         self.E = Columns(v=((2,), i64), tri=((2,), i64, -1), len=((), float), tgt=((), float), key=((), i64),
                          alive=((), bool, True), base=((), bool, False), checked=((), bool, False),
                          marked=((), bool, False))
@@ -283,14 +295,6 @@ class Bisection:
             flat[at], flat[at + 1], flat[at + 2] = pos[j3], pos[j3 + 1], pos[j3 + 2]
             tgt[new] = self.P.tgt[j]
         return X, tgt
-
-    def local_weights(self, ids, faces, places):
-        """Weights (k, SUPPORT) of vertices ``ids`` over the corners of base faces ``faces`` holding them;
-        ``places``: the corner place of each base vertex there (ignored for new vertices)."""
-        j2 = 2 * (ids - self.n)  # new vertex j: rows 2 j, 2 j + 1 of the home table
-        new = j2 >= 0
-        side = self.P.home.reshape(-1)[np.maximum(j2, 0)] != faces
-        return rows(self.W.w, np.where(new, SUPPORT + j2 + side, places))
 
     @property
     def local(self):
@@ -450,7 +454,7 @@ class Bisection:
         all_keys = np.concatenate([self.base_keys, fresh])
         order = np.argsort(all_keys, kind="stable")  # two sorted runs of distinct keys
         self.base_keys, self.base_ids = all_keys[order], np.concatenate([self.base_ids, fresh_ids])[order]
-        added = self.T.append(v=tri, e=tri_edge, src=src, place=place)
+        added = self.T.append(v=tri, e=tri_edge, src=src, wrow=place)  # one-hot rows of W
         self._attach(tri_edge.reshape(-1), np.repeat(added, 3))
         self._update_best(added)
 
@@ -533,24 +537,26 @@ class Bisection:
         s0 = 3 * t + i
         s1 = s0 + _STEP1[i]
         s2 = s0 + _STEP2[i]
-        tv, te, tp = T.v.reshape(-1), T.e.reshape(-1), T.place.reshape(-1)
+        tv, te, tw = T.v.reshape(-1), T.e.reshape(-1), T.wrow.reshape(-1)
         vi, vj, opp = tv[s0], tv[s1], tv[s2]
         e_next, e_prev = te[s1], te[s2]
-        p_i, p_j, p_opp = tp[s0], tp[s1], tp[s2]
+        w_i, w_j, w_opp = tw[s0], tw[s1], tw[s2]
         # the new vertex lies in one or two base faces (its homes: those of the edge's triangles; a
         # boundary edge: one face, twice); its weights over the corners of each are the mean of its
         # ends' there (IEEE + commutes: the same from either end)
         src = T.src[t]
         npair = len(t)
-        ends = self.local_weights(np.concatenate([vi, vj]), np.concatenate([src, src]),
-                                  np.concatenate([p_i, p_j]))
+        ends = rows(self.W.w, np.concatenate([w_i, w_j]))
         mean = 0.5 * (ends[:npair] + ends[npair:])
         side = np.empty((k, 2), np.int64)  # the pair of each edge's home side
         side[:, 0] = side[:, 1] = np.flatnonzero(slot == 0)  # every edge has a triangle in slot 0
         second = np.flatnonzero(slot)
         side[j[second], 1] = second
         home = src[side]
-        self.W.append(w=rows(mean, side.reshape(-1)))
+        self.W.append(w=rows(mean, side.reshape(-1)))  # rows SUPPORT + 2 (p + j) + side
+        # the midpoint's row in each pair's triangle: its side is the home face that triangle lies in
+        # (side 0 when both homes are that face)
+        w_mid = SUPPORT + 2 * (p + j) + (home[j, 0] != src)
         # positions and targets of both ends and of every opposite corner, in one look-up
         ends_opp = np.concatenate([lo, hi, opp])
         X, tgt = self.pos_tgt(ends_opp)
@@ -576,12 +582,9 @@ class Bisection:
         t3 = 3 * t
         tv[t3], tv[t3 + 1], tv[t3 + 2] = vi, m, opp  # column by column: cheaper than rows
         te[t3], te[t3 + 1], te[t3 + 2] = e_vi, e_mo, e_prev
-        tp[t3 + 1] = -1  # places: vi and opp keep theirs
-        tp[t3], tp[t3 + 2] = p_i, p_opp
-        new_place = np.empty((npair, 3), np.int64)
-        new_place[:, 0], new_place[:, 1], new_place[:, 2] = -1, p_j, p_opp
+        tw[t3], tw[t3 + 1], tw[t3 + 2] = w_i, w_mid, w_opp
         t2 = T.append(v=np.stack([m, vj, opp], axis=1), e=np.stack([e_vj, e_next, e_mo], axis=1),
-                      src=src, place=new_place)
+                      src=src, wrow=np.stack([w_mid, w_j, w_opp], axis=1))
         # triangles of the edges, through the flat (2 cap,) view
         et_flat = E.tri.reshape(-1)
         at = 2 * e_next

@@ -89,7 +89,7 @@ def _outer_neighbours(rings, opposites, edges, at):
 def _distinct(values, sorted_pool):
     """``np.unique(values, return_inverse=True)`` for values drawn from the sorted distinct ``sorted_pool``
     (no sort of ``values``)."""
-    at = np.searchsorted(sorted_pool, values)
+    at = rb.places_in(sorted_pool, values)
     present = np.zeros(len(sorted_pool), bool)
     present[at] = True
     return sorted_pool[present], (np.cumsum(present) - 1)[at]

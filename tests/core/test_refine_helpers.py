@@ -144,3 +144,11 @@ def test_outer_neighbours_follow_their_definition():
     want_b = [_outer_by_hand(fv, fs, b, a) for a, b in edges]
     assert out_a.tolist() == want_a and out_b.tolist() == want_b
     assert 0 < np.count_nonzero(out_a >= 0) < len(edges)  # some defined, some not
+
+
+@pytest.mark.parametrize("spread", [3, 10_000])
+def test_places_in_is_searchsorted_for_pool_values(spread):
+    rng = np.random.default_rng(spread)
+    pool = np.unique(rng.integers(0, 200 * spread, 150))
+    values = rng.choice(pool, 500)
+    assert np.array_equal(rb.places_in(pool, values), np.searchsorted(pool, values))
