@@ -8,10 +8,12 @@ the same run a baseline: the same path with the projection searched afresh on ev
 how the smoothing projected before the projector's tables). Both give the same path bit for bit
 (checked here).
 
-Measured on the project's 2-core machine shared with other jobs (+-30 %): path 10.0 ms on 1M at
-f4ad032, 5.8 ms after the speed work (A/B CPU best of 80 in one run); most of what is left is the
-graph path (1.5-1.7 ms: the ellipsoid's graph and the Dijkstra) and 19 closest-point passes of
-about 90 us each, which cost by their number of numpy calls, not by their data.
+Measured on the project's 2-core machine shared with other jobs (+-30 %): path 9.7-10.3 ms CPU on
+1M at f4ad032, 5.6-6.0 ms after the speed work (A/B CPU best of 80-100 in one run: 9.74 -> 5.83,
+10.09 -> 6.00 ms), bit for bit the same lines. Of what is left (1M): graph path about 1.5 ms (the
+ellipsoid's graph and the Dijkstra), tables 0.6, smoothing 3.0 (19 closest-point passes of 50-140 us,
+which cost by their number of numpy calls more than by their data, 60 smoothing steps, 5 resamplings),
+snapping 0.2 ms.
 """
 
 from __future__ import annotations

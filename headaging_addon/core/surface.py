@@ -357,7 +357,7 @@ def _closest_on_triangle_columns(P, X):
     and its barycentric weights picked from a table. The same arithmetic as the textbook, term by
     term: each dot product is ``(x0 y0 + x2 y2) + x1 y1`` (the order numpy 1.26's einsum takes
     on rows of 3, which the row version used), ``Q = (u A + v B) + w C``; for finite input the
-    results are those of the step-by-step version, bit for bit (tested). About 45 array
+    results are those of the step-by-step version, bit for bit (tested). About 35 array
     operations whatever ``m`` is: on the short arrays of a projection pass their count, not the
     data, is the cost.
     """
