@@ -444,14 +444,17 @@ def _corner_weights(bis, rows, source, fv, fs):
     Each new vertex carries its weights over the corners of the one or two base faces it lies in,
     so a corner takes those of its own face (a vertex on a UV seam gets each side's UVs).
     """
-    local = rb.rows(bis.W.w, rb.rows(bis.T.wrow, rows).reshape(-1))
-    flat = local.reshape(-1)
-    used = np.flatnonzero(flat > 0)  # row-major: rows in order, slots ascending
-    row = used // rb.SUPPORT
+    local = rb.rows(bis.W.w, rb.rows(bis.T.wrow, rows).reshape(-1))  # (3t, 4)
+    nonzero = local > 0
+    used = np.flatnonzero(nonzero)  # row-major: rows in order, slots ascending
+    # entries per row: the four 0/1 bytes of a row, summed by one multiplication of their uint32
+    per_row = (nonzero.view(np.uint8).view(np.uint32).reshape(-1) * np.uint32(0x01010101)) >> np.uint32(24)
     indptr = np.zeros(len(local) + 1, np.int64)
-    np.cumsum(np.bincount(row, minlength=len(local)), out=indptr[1:])
-    corner = np.repeat(fs[source], 3)[row] + (used - rb.SUPPORT * row)
-    return csr_matrix(flat[used], corner, indptr, (len(local), len(fv)))
+    np.cumsum(per_row, out=indptr[1:])
+    # entry (row r, slot s) sits at used = 4 r + s; its corner is fs[source of r] + s
+    offset = np.repeat(fs[source], 3) - rb.SUPPORT * np.arange(len(local))
+    corner = offset[used >> 2] + used
+    return csr_matrix(local.reshape(-1)[used], corner, indptr, (len(local), len(fv)))
 
 
 def csr_matrix(data, indices, indptr, shape):

@@ -153,7 +153,9 @@ def smooth_weights(bis, n, fv, fs, faces_sorted=None):
     counts[quad_rows] = 20
     indptr = np.zeros(p + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
-    ids, w = np.empty(int(indptr[-1]), np.int64), np.empty(int(indptr[-1]))
+    # scipy's index type: int32 while the sizes allow it (made here; casting the entries costs more)
+    index = np.int32 if max(p, n, int(indptr[-1])) <= _INT32_MAX else np.int64
+    ids, w = np.empty(int(indptr[-1]), index), np.empty(int(indptr[-1]))
     if len(flat):  # vertices in triangles only: flat weights over the triangle's corners
         f = home[flat, 0]
         at = indptr[flat, None] + np.arange(rb.SUPPORT)
@@ -179,7 +181,7 @@ def smooth_weights(bis, n, fv, fs, faces_sorted=None):
         has_a_q, has_b_q = out_a >= 0, out_b >= 0
         # a quad row: the 4 curves' stencils [a, b, a', b'] (a missing a' or b': a or b, weight 0),
         # curve by curve, then the bilinear term's 4 corners; the ids depend on the quad only
-        table = np.empty((len(quads), 20), np.int64)
+        table = np.empty((len(quads), 20), index)
         table[:, 0:16:4], table[:, 1:16:4] = ends_q[:, :, 0], ends_q[:, :, 1]
         table[:, 2:16:4] = np.where(has_a_q, out_a, ends_q[:, :, 0])
         table[:, 3:16:4] = np.where(has_b_q, out_b, ends_q[:, :, 1])
@@ -199,8 +201,7 @@ def smooth_weights(bis, n, fv, fs, faces_sorted=None):
             ids[at], w[at] = qids, qw
         else:  # every row is a quad row: the blocks are the whole layout
             ids, w = qids.reshape(-1), qw.reshape(-1)
-    out = sparse.csr_matrix((w, ids.astype(np.int32), indptr.astype(np.int32)), shape=(p, n)) \
-        if max(p, n, len(w)) <= _INT32_MAX else sparse.csr_matrix((w, ids, indptr), shape=(p, n))
+    out = sparse.csr_matrix((w, ids, indptr.astype(index)), shape=(p, n))
     out.sum_duplicates()
     out.data[np.abs(out.data) < 1e-15] = 0.0
     out.eliminate_zeros()
