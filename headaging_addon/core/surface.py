@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
+
+_INT32_MAX = int(np.iinfo(np.int32).max)
 from scipy.spatial import cKDTree
 
 from . import mesh as _mesh
@@ -247,41 +249,64 @@ def local_graph(surface, region):
 
 
 def local_graph_edges(surface, region):
-    """Edges ``(lo (e,), hi (e,), length (e,))`` of the face-neighbour graph on ``region``, over
-    local indices (``lo < hi``, each pair once).
+    """Edges ``(lo (e,), hi (e,), length (e,))`` of the face-neighbour graph on ``region`` (distinct
+    vertex ids), over local indices (``lo < hi``, each pair once, in ``lo * r + hi`` order).
 
     Two region vertices are joined when they share a face whose corners are all in the region;
     the weight is their straight distance. For a quad this adds its two diagonals to its four
     edges, so shortest paths on a quad grid turn in 45 degree steps instead of 90 degree ones.
     Each entry lies across a single face, so a path never leaves the surface by more than the
     face's own non-planarity.
+
+    The faces are found without sorting: each is taken from the vertex at its first corner (a face
+    with every corner in the region has that one in it), and the pairs are made unique by a stable
+    sort of their keys, which come in runs face by face.
     """
     r = len(region)
+    fs = surface.face_starts
+    owner, faces = gather(surface.vf_indptr, surface.vf_faces, region)
+    faces = faces[surface.face_verts.take(fs.take(faces)) == region.take(owner)]
+    empty = np.zeros(0, np.int64)
+    if not len(faces):
+        return empty, empty, np.zeros(0)
     mark = local_index(surface, region)
-    try:
-        faces = faces_around(surface, region)
-        owner, cv = face_corners(surface, faces)
-        inside = np.bincount(owner, mark[cv] < 0, minlength=len(faces)) == 0
-        sizes = surface.face_starts[faces + 1] - surface.face_starts[faces]
-        local = mark[cv]
-    finally:
-        release(surface, region)
+    local = mark.take(padded_corners(surface, faces))
+    release(surface, region)
+    low = local[:, 0]
+    for k in range(1, local.shape[1]):
+        low = np.minimum(low, local[:, k])
+    inside = low >= 0  # every corner in the region
+    size = (fs.take(faces + 1) - fs.take(faces))[inside]
+    local = local[inside]
     rows, cols = [], []
-    for s in np.unique(sizes[inside]):
-        sel = inside & (sizes == s)
-        block = local[np.repeat(sel, sizes)].reshape(-1, s)
-        i, j = _pairs(int(s))
+    for n in np.unique(size).tolist():
+        block = local[size == n, :n]
+        i, j = _pairs(n)
         rows.append(block[:, i].ravel())
         cols.append(block[:, j].ravel())
     if not rows:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        return empty, empty, np.zeros(0)
     a, b = np.concatenate(rows), np.concatenate(cols)
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    key = unique_ints(lo * r + hi, r * r)
+    key = np.minimum(a, b) * r + np.maximum(a, b)
+    if r * r <= _INT32_MAX:
+        key = key.astype(np.int32)
+    key = np.sort(key, kind="stable")
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])].astype(np.int64)
     lo, hi = np.divmod(key, r)  # (one pass for both)
-    P = np.take(surface.V, region, axis=0)  # np.take: numpy 1.26 row fancy indexing is slower
-    w = row_norms(np.take(P, hi, axis=0) - np.take(P, lo, axis=0))
-    return lo, hi, np.maximum(w, 1e-300)  # csgraph treats explicit zeros as missing edges
+    Pt = surface.V.take(region, axis=0).T.copy()
+    d = Pt.take(hi, axis=1) - Pt.take(lo, axis=1)
+    d *= d
+    return lo, hi, np.maximum(np.sqrt(d[0] + d[1] + d[2]), 1e-300)  # (row_norms' sum; csgraph drops zeros)
+
+
+def padded_corners(surface, faces):
+    """(f, c) vertex ids of the corners of ``faces`` in order (c the largest face size), the
+    rows of smaller faces padded with their last corner."""
+    fs = surface.face_starts
+    start = fs.take(faces)
+    size = fs.take(faces + 1) - start
+    j = np.minimum(np.arange(int(np.maximum.reduce(size)) if len(faces) else 0), size[:, None] - 1)
+    return surface.face_verts.take(start[:, None] + j)
 
 
 @functools.lru_cache(maxsize=16)

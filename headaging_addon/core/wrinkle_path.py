@@ -53,7 +53,7 @@ from . import surface as _s
 from .errors import HeadagingError
 
 DETOURS = (1.1, 1.5, 2.5, 4.0)
-_INT32_MAX, _INT64_MAX = int(np.iinfo(np.int32).max), int(np.iinfo(np.int64).max)
+_INT64_MAX = int(np.iinfo(np.int64).max)
 COINCIDENT_FRACTION = 0.05
 
 
@@ -181,7 +181,7 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
             region = np.union1d(region, ends)  # (the ellipsoid holds them, up to rounding)
         visited += seen
         r = len(region)
-        lo, hi, gw = _graph_edges(surface, region)
+        lo, hi, gw = _s.local_graph_edges(surface, region)
         mark = _s.local_index(surface, region)
         la, lb = mark[va], mark[vb]
         _s.release(surface, region)
@@ -218,49 +218,6 @@ def graph_path(surface, a, fa, b, fb, *, name="wrinkle"):
         f"wrinkle '{name}': the surface path between two control points is more than "
         f"{DETOURS[-1]:g} times their straight distance (add control points along the way)"
     )
-
-
-def _graph_edges(surface, region):
-    """The face-neighbour graph on ``region``: the arrays of :func:`.surface.local_graph_edges`
-    (``lo < hi`` local indices, each pair once in ``lo * r + hi`` order, straight lengths), found
-    without sorting the faces around the region: each face is taken from the vertex at its first
-    corner (a face with every corner in the region has that one in it), and the pairs are made
-    unique by a stable sort of their keys, which come in runs face by face."""
-    r = len(region)
-    fs, fv = surface.face_starts, surface.face_verts
-    owner, faces = _s.gather(surface.vf_indptr, surface.vf_faces, region)
-    faces = faces[fv.take(fs.take(faces)) == region.take(owner)]
-    empty = np.zeros(0, np.int64)
-    if not len(faces):
-        return empty, empty, np.zeros(0)
-    mark = _s.local_index(surface, region)
-    local = mark.take(_padded_corners(surface, faces))
-    _s.release(surface, region)
-    low = local[:, 0]
-    for k in range(1, local.shape[1]):
-        low = np.minimum(low, local[:, k])
-    inside = low >= 0  # every corner in the region
-    size = (fs.take(faces + 1) - fs.take(faces))[inside]
-    local = local[inside]
-    rows, cols = [], []
-    for n in np.unique(size).tolist():
-        block = local[size == n, :n]
-        i, j = _s._pairs(n)
-        rows.append(block[:, i].ravel())
-        cols.append(block[:, j].ravel())
-    if not rows:
-        return empty, empty, np.zeros(0)
-    a, b = np.concatenate(rows), np.concatenate(cols)
-    key = np.minimum(a, b) * r + np.maximum(a, b)
-    if r * r <= _INT32_MAX:
-        key = key.astype(np.int32)
-    key = np.sort(key, kind="stable")
-    key = key[np.concatenate([[True], key[1:] != key[:-1]])].astype(np.int64)
-    lo, hi = np.divmod(key, r)
-    Pt = surface.V.take(region, axis=0).T.copy()
-    d = Pt.take(hi, axis=1) - Pt.take(lo, axis=1)
-    d *= d
-    return lo, hi, np.maximum(np.sqrt(d[0] + d[1] + d[2]), 1e-300)  # (row_norms' sum; no explicit zeros)
 
 
 def _longest_side(X):
@@ -384,14 +341,14 @@ class _Projector:
         nf = len(surface.face_starts)
         rows = miss
         if rings:  # grow ahead: the points walk on across the faces
-            verts = _distinct(surface, _padded_corners(surface, miss).ravel())
+            verts = _distinct(surface, _s.padded_corners(surface, miss).ravel())
             for _ in range(rings - 1):
                 faces = _padded_faces_of(surface, verts).ravel()
-                verts = _distinct(surface, _padded_corners(surface, faces).ravel())
+                verts = _distinct(surface, _s.padded_corners(surface, faces).ravel())
             rows = _s.unique_ints(_padded_faces_of(surface, verts).ravel(), nf)
         rows = _not_in_sorted(rows, self.known)
         ring = _rings(surface, rows)
-        near = _padded_faces_of(surface, _distinct(surface, _padded_corners(surface, rows).ravel()))
+        near = _padded_faces_of(surface, _distinct(surface, _s.padded_corners(surface, rows).ravel()))
         need = _not_in_sorted(_s.unique_ints(near.ravel(), nf), self.store_ids)  # the faces of the rings
         if len(need):
             self._add_to_store(need)
@@ -473,16 +430,6 @@ class _Projector:
         return Q, f
 
 
-def _padded_corners(surface, faces):
-    """(f, c) vertex ids of the corners of ``faces`` in order (c the largest face size), the
-    rows of smaller faces padded with their last corner."""
-    fs = surface.face_starts
-    start = fs.take(faces)
-    size = fs.take(faces + 1) - start
-    j = np.minimum(np.arange(int(np.maximum.reduce(size)) if len(faces) else 0), size[:, None] - 1)
-    return surface.face_verts.take(start[:, None] + j)
-
-
 def _padded_faces_of(surface, verts):
     """(v, k) the faces around each of ``verts`` (k the largest count), padded with the last one."""
     ip = surface.vf_indptr
@@ -508,7 +455,7 @@ def _rings(surface, faces):
     with its first (smallest) entry: the candidates of :func:`.surface.faces_near_faces` as a
     table. Sorted row by row (short rows), not as one long key array: a first sort puts the
     repeats side by side, a second one moves them (marked as the largest integer) to the end."""
-    cand = _padded_faces_of(surface, _padded_corners(surface, faces).ravel()).reshape(len(faces), -1)
+    cand = _padded_faces_of(surface, _s.padded_corners(surface, faces).ravel()).reshape(len(faces), -1)
     cand.sort(axis=1)
     repeat = np.zeros(cand.shape, bool)
     np.equal(cand[:, 1:], cand[:, :-1], out=repeat[:, 1:])
@@ -524,7 +471,7 @@ def _fan_columns(surface, faces):
     """(15, f, t): the rows A, B, C, B - A, C - A (x, y, z each) of the fan triangles
     ``(c0, c_j+1, c_j+2)`` of each face (t the most a face has), smaller faces padded with
     copies of their last triangle: the store layout of :class:`_Projector`."""
-    corners = _padded_corners(surface, faces)
+    corners = _s.padded_corners(surface, faces)
     size = surface.face_starts.take(faces + 1) - surface.face_starts.take(faces)
     nt = max(corners.shape[1] - 2, 1)
     j = np.minimum(np.arange(nt), size[:, None] - 3)  # (f, t) triangle of each slot
@@ -559,7 +506,7 @@ def _face_planes(surface, faces):
     sums ``((0 + x0) + x1) + ...`` and Newell's sum of the cross products of each corner with
     the next in corner order, the sums of one ``np.bincount`` per coordinate over the corners."""
     faces = np.asarray(faces, dtype=np.int64)
-    corners = _padded_corners(surface, faces)
+    corners = _s.padded_corners(surface, faces)
     size = surface.face_starts.take(faces + 1) - surface.face_starts.take(faces)
     c = corners.shape[1]
     j = np.arange(c)

@@ -147,11 +147,25 @@ def test_row_norms_are_numpys_norms_bit_for_bit():
         assert row_norms(x[:, ::-1]).tobytes() == np.linalg.norm(x[:, ::-1], axis=1).tobytes()  # strided rows
 
 
+def _graph_edges_reference(surf, region):
+    """The face-neighbour graph on ``region`` written out face by face: every pair of corners of
+    every face whose corners are all in the region, once, sorted by (lo, hi) local index."""
+    local = {int(v): i for i, v in enumerate(region)}
+    pairs = set()
+    for f in range(len(surf.face_starts) - 1):
+        corners = surf.face_verts[surf.face_starts[f]:surf.face_starts[f + 1]]
+        if all(int(c) in local for c in corners):
+            ids = [local[int(c)] for c in corners]
+            pairs.update((min(a, b), max(a, b)) for k, a in enumerate(ids) for b in ids[k + 1:])
+    lo, hi = (np.array(x, dtype=np.int64) for x in zip(*sorted(pairs))) if pairs else (np.zeros(0, np.int64),) * 2
+    return lo, hi, np.linalg.norm(surf.V[region[hi]] - surf.V[region[lo]], axis=1)
+
+
 @pytest.mark.parametrize("which", ["mixed", "head"])
-def test_graph_edges_are_local_graph_edges(which, request):
-    """The path search's own edge builder gives the arrays of surface.local_graph_edges."""
+def test_local_graph_edges_against_a_face_by_face_reference(which, request):
+    """surface.local_graph_edges (used by the path search and the band) gives every pair of
+    corners of the faces inside the region once, in key order, with straight lengths."""
     from headaging_addon.core import surface as S
-    from headaging_addon.core.wrinkle_path import _graph_edges
 
     if which == "head":
         surf = request.getfixturevalue("head")[1]
@@ -163,14 +177,16 @@ def test_graph_edges_are_local_graph_edges(which, request):
         surf = prepare_surface(V, *mesh.faces_from_lists(quads + tri))
     rng = np.random.default_rng(2)
     sizes = []
-    for _ in range(12):
-        centre, radius = surf.V[rng.integers(surf.n)], rng.uniform(0.5, 8.0) * surf.edge_length
+    for _ in range(6):
+        centre, radius = surf.V[rng.integers(surf.n)], rng.uniform(0.5, 6.0) * surf.edge_length
         region, _ = S.ball_region(surf, centre, radius)
-        ours, theirs = _graph_edges(surf, region), S.local_graph_edges(surf, region)
-        for x, y in zip(ours, theirs):
-            assert x.dtype == y.dtype
-            np.testing.assert_array_equal(x, y)
-        sizes.append(len(ours[0]))
+        lo, hi, w = S.local_graph_edges(surf, region)
+        rlo, rhi, rw = _graph_edges_reference(surf, region)
+        assert lo.dtype == hi.dtype == np.int64
+        np.testing.assert_array_equal(lo, rlo)
+        np.testing.assert_array_equal(hi, rhi)
+        np.testing.assert_allclose(w, rw, rtol=1e-12)
+        sizes.append(len(lo))
     assert max(sizes) > 100
 
 
