@@ -331,12 +331,13 @@ class Bisection:
             marked = np.flatnonzero(E.view("marked"))
             if not len(marked):
                 return self
-            changed, edges = self._split(self._terminal(marked))
+            changed, first = self._split(self._terminal(marked))
             # marks persist until their edge is halved; new marks: too-long new edges, and the
             # longest edge of a changed triangle that holds a marked edge
             te, c3 = self.T.e.reshape(-1), 3 * changed
             has = E.marked[te[c3]] | E.marked[te[c3 + 1]] | E.marked[te[c3 + 2]]
-            fresh = np.concatenate([edges[E.len[edges] > E.tgt[edges]], self._longest(changed[has])])
+            too_long = np.flatnonzero(E.len[first:E.size] > E.tgt[first:E.size]) + first  # of the new edges
+            fresh = np.concatenate([too_long, self._longest(changed[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
 
     def _new_base_edges(self, lo, hi, n_diagonals):
@@ -502,7 +503,7 @@ class Bisection:
         E = self.E
         seen = np.zeros(E.size, bool)
         seen[edges] = True
-        seen &= ~E.view("marked")
+        np.greater(seen, E.view("marked"), out=seen)  # seen and not marked
         fresh = np.flatnonzero(seen)
         E.marked[fresh] = True
         return fresh
@@ -516,7 +517,8 @@ class Bisection:
         return marked[ok]
 
     def _split(self, terminal):
-        """Halve the ``terminal`` edges in all their triangles (one round, conforming)."""
+        """Halve the ``terminal`` edges in all their triangles (one round, conforming); returns the
+        changed and added triangles and the first new edge (the new edges are ``first .. E.size - 1``)."""
         E, T = self.E, self.T
         p, n = self.P.size, self.n
         k = len(terminal)
@@ -596,7 +598,7 @@ class Bisection:
         changed = np.concatenate([t, t2])
         self._update_best(changed, (np.concatenate([e_vi, e_vj]), np.concatenate([e_mo, e_next]),
                                     np.concatenate([e_prev, e_mo])))
-        return changed, np.arange(first, E.size, dtype=np.int64)
+        return changed, first
 
 
 def _distinct_corners(fv, start, sizes):
@@ -619,30 +621,22 @@ def _split_quads(V, q):
     The other diagonal is used when the shorter one would give a triangle facing against the
     quad (a non-convex quad whose shorter diagonal runs outside it). Ties take diagonal 0-2.
     """
-    P = np.ascontiguousarray(rows(V, q).transpose(1, 2, 0))  # (corner, coordinate, quad)
-    diffs = {}
-
-    def minus(c1, c0):
-        if (c1, c0) not in diffs:
-            diffs[c1, c0] = P[c1] - P[c0]
-        return diffs[c1, c0]
+    P = np.ascontiguousarray(rows(V, q).transpose(2, 1, 0))  # (coordinate, corner, quad)
 
     def cross3(u, w):
         return [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]]
 
-    def length(d):
-        return np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-
-    d02, d13 = length(minus(2, 0)), length(minus(3, 1))
-    normal = cross3(minus(2, 0), minus(3, 1))
-
-    def faces_along(t0, t1, t2):
-        c = cross3(minus(t1, t0), minus(t2, t0))
-        # the sum order of np.einsum("ij,ij->i") over 3 terms in numpy 1.26 (an earlier version used it)
-        return (c[0] * normal[0] + c[2] * normal[2]) + c[1] * normal[1] > 0
-
-    ok02 = faces_along(0, 1, 2) & faces_along(0, 2, 3)
-    ok13 = faces_along(1, 2, 3) & faces_along(1, 3, 0)
+    diag = P[:, 2:] - P[:, :2]  # (3, 2, m): corner 0 to 2, corner 1 to 3
+    d02, d13 = np.sqrt(diag[0] * diag[0] + diag[1] * diag[1] + diag[2] * diag[2])
+    normal = cross3(diag[:, 0], diag[:, 1])
+    # the triangles 012, 023 (diagonal 0-2), 123, 130 (diagonal 1-3), all four at once
+    at = np.take(P, [0, 0, 1, 1], axis=1)
+    c = cross3(np.take(P, [1, 2, 2, 3], axis=1) - at, np.take(P, [2, 3, 3, 0], axis=1) - at)  # (4, m) each
+    # does each face along the quad? (the sum order of np.einsum("ij,ij->i") over 3 terms in numpy
+    # 1.26, which an earlier version used)
+    facing = (c[0] * normal[0] + c[2] * normal[2]) + c[1] * normal[1] > 0
+    ok02 = facing[0] & facing[1]
+    ok13 = facing[2] & facing[3]
     use13 = np.where(ok02 == ok13, d13 < d02, ok13)
     return (np.where(use13[:, None], _QUAD_13[0], _QUAD_02[0]),
             np.where(use13[:, None], _QUAD_13[1], _QUAD_02[1]))
