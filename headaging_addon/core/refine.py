@@ -383,7 +383,12 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     lo01, hi01 = np.minimum(L[:, 0], L[:, 1]), np.maximum(L[:, 0], L[:, 1])
     a, c = np.minimum(lo01, L[:, 2]), np.maximum(hi01, L[:, 2])  # each triangle's sides, sorted: a <= b <= c
     b = np.maximum(lo01, np.minimum(hi01, L[:, 2]))
-    angles = np.degrees(np.arccos(np.clip((b * b + c * c - a * a) / (2 * b * c), -1.0, 1.0)))  # opposite a
+    cos = np.clip((b * b + c * c - a * a) / (2 * b * c), -1.0, 1.0)  # of each triangle's smallest angle
+    # arccos is monotone (to within an ulp): only triangles near the largest cosine can hold the
+    # smallest angle, so only they need it (the first of them, as np.argmin over all would pick)
+    near = np.flatnonzero(cos >= cos.max() - 1e-9)
+    angles = np.degrees(np.arccos(cos[near]))
+    worst = int(np.argmin(angles))
     ratio = bis.E.len[edges] / bis.E.tgt[edges]
     before = _min_corner_angle(bis.V, fv, fs, removed)
     initial = float(bis.init_min_angle[order][changed].min())
@@ -395,8 +400,8 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
         "placement": "smooth" if smooth else "flat",
         "region_faces": int(len(bis.region)), "ring_faces": _count_not_in(removed, bis.region),
         "min_angle_before_deg": float(before), "min_angle_initial_deg": initial,
-        "angle_bound_deg": 0.5 * initial, "min_angle_after_deg": float(angles.min()),
-        "worst_face": int(source[np.argmin(angles)]),
+        "angle_bound_deg": 0.5 * initial, "min_angle_after_deg": float(angles[worst]),
+        "worst_face": int(source[near[worst]]),
         "max_edge_ratio_after": float(np.max(ratio, initial=0.0, where=np.isfinite(ratio))),
     }
     return RefinementPlan(n, len(fs) - 1, fingerprint, W, removed, tri.reshape(-1),

@@ -50,7 +50,7 @@ def _rings(nbh, fv, fs, verts):
     four, first = four[quad], first[:, quad]
     place = corners[at[:, quad]] - first  # (4, g) each corner's place in its quad
     # each corner's pair (next, previous): entry c and entry c + 4 of ``pairs``
-    pairs = np.ascontiguousarray(fv[np.concatenate([first + (place + 1) % 4, first + (place - 1) % 4])].T)
+    pairs = np.ascontiguousarray(fv[np.concatenate([first + ((place + 1) & 3), first + ((place - 1) & 3)])].T)
     g = len(pairs)
     order = np.argsort(pairs, axis=1)  # (g, 8); ties in any order (only min/max of mates are used)
     row8 = (8 * np.arange(g))[:, None]
@@ -60,10 +60,11 @@ def _rings(nbh, fv, fs, verts):
     regular &= (s[:, 2] > s[:, 1]) & (s[:, 4] > s[:, 3]) & (s[:, 6] > s[:, 5])
     keep = np.flatnonzero(regular)
     ring = s[keep, ::2]
-    partner = flat[row8[keep] + (order[keep] + 4) % 8]
+    partner = flat[row8[keep] + ((order[keep] + 4) & 7)]
     mate_lo = np.minimum(partner[:, ::2], partner[:, 1::2])
     mate_hi = np.maximum(partner[:, ::2], partner[:, 1::2])
-    opposite = np.where(mate_lo != mate_hi, ring.sum(axis=1, keepdims=True) - ring - mate_lo - mate_hi, -1)
+    total = ((ring[:, 0] + ring[:, 1]) + ring[:, 2]) + ring[:, 3]
+    opposite = np.where(mate_lo != mate_hi, total[:, None] - ring - mate_lo - mate_hi, -1)
     rings = np.full((len(verts), 4), -1, np.int64)
     opposites = np.full((len(verts), 4), -1, np.int64)
     rings[four[keep]], opposites[four[keep]] = ring, opposite
@@ -79,8 +80,7 @@ def _outer_neighbours(rings, opposites, edges, at):
         ring, opp = rb.rows(rings, centre), rb.rows(opposites, centre)
         out = np.full(len(centre), -1, np.int64)
         for j in range(4):  # a ring holds ``other`` at most once
-            hit = ring[:, j] == other
-            out[hit] = opp[hit, j]
+            out = np.where(ring[:, j] == other, opp[:, j], out)
         return out
 
     return beyond(at[:, 0], edges[:, 1]), beyond(at[:, 1], edges[:, 0])
