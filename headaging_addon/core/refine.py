@@ -389,7 +389,7 @@ def _assemble(bis, n, fv, fs, fingerprint, smooth=False):
     near = np.flatnonzero(cos >= cos.max() - 1e-9)
     angles = np.degrees(np.arccos(cos[near]))
     worst = int(np.argmin(angles))
-    ratio = bis.E.len[edges] / bis.E.tgt[edges]
+    ratio = L / bis.E.tgt[edges]
     before = _min_corner_angle(bis.V, fv, fs, removed)
     initial = float(bis.init_min_angle[order][changed].min())
     pa = bis.parents

@@ -26,8 +26,15 @@ SUPPORT = 4  # corners of the largest face refined (quads)
 def ranges(lo, counts):
     """``concatenate([arange(l, l + c) for l, c in zip(lo, counts)])``, vectorised (int64)."""
     counts = np.asarray(counts, dtype=np.int64)
+    lo = np.asarray(lo, dtype=np.int64)
+    if len(counts) and counts.min() == counts.max():  # one count (quads only, say): fewer passes
+        c = int(counts[0])
+        out = np.empty((len(lo), c), np.int64)
+        for k in range(c):
+            out[:, k] = lo + k
+        return out.reshape(-1)
     offset = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
-    return np.repeat(np.asarray(lo, dtype=np.int64), counts) + offset
+    return np.repeat(lo, counts) + offset
 
 
 def not_in_sorted(a, b):
@@ -35,6 +42,12 @@ def not_in_sorted(a, b):
     ``np.setdiff1d(a, b, assume_unique=True)``, without its sort)."""
     if not len(b) or not len(a):
         return a
+    if b[-1] - b[0] < 32 * len(b) + 1024:  # a compact range: membership through a table
+        inside = (a >= b[0]) & (a <= b[-1])
+        table = np.zeros(b[-1] - b[0] + 1, bool)
+        table[b - b[0]] = True
+        inside[inside] = table[a[inside] - b[0]]
+        return a[~inside]
     at = np.minimum(np.searchsorted(b, a), len(b) - 1)
     return a[b[at] != a]
 

@@ -152,3 +152,17 @@ def test_places_in_is_searchsorted_for_pool_values(spread):
     pool = np.unique(rng.integers(0, 200 * spread, 150))
     values = rng.choice(pool, 500)
     assert np.array_equal(rb.places_in(pool, values), np.searchsorted(pool, values))
+
+
+@pytest.mark.parametrize("counts", [[4, 4, 4, 4], [3, 4, 0, 2, 4], [2]])
+def test_ranges_concatenates_aranges(counts):
+    lo = np.array([10, 50, 7, 100, 3][: len(counts)])
+    want = np.concatenate([np.arange(l, l + c) for l, c in zip(lo, counts)])
+    assert np.array_equal(rb.ranges(lo, counts), want)
+
+
+def test_not_in_sorted_with_a_spread_pool():
+    rng = np.random.default_rng(9)
+    b = np.unique(rng.integers(0, 10**9, 50))  # too spread for the membership table
+    a = np.concatenate([rng.choice(b, 20), rng.integers(0, 10**9, 20)])
+    assert np.array_equal(rb.not_in_sorted(a, b), a[~np.isin(a, b)])
