@@ -376,14 +376,15 @@ class Bisection:
                             "where the mesh must be refined")
         self.E.tri[edges, slot] = tris
 
-    def _update_best(self, tris, edges=None):
+    def _update_best(self, tris, edges=None, lengths=None):
         """Slot of the longest edge of triangles ``tris``; ties go to the larger edge key.
-        ``edges``: optional, the triangles' edges of slots 0, 1, 2 (three (k,) arrays)."""
+        ``edges``: optional, the triangles' edges of slots 0, 1, 2 (three (k,) arrays); ``lengths``:
+        optional, their lengths."""
         if edges is None:
             te, t3 = self.T.e.reshape(-1), 3 * tris
             edges = te[t3], te[t3 + 1], te[t3 + 2]
         length = self.E.len
-        L0, L1, L2 = length[edges[0]], length[edges[1]], length[edges[2]]
+        L0, L1, L2 = lengths if lengths is not None else (length[edges[0]], length[edges[1]], length[edges[2]])
         best = (L1 > L0).astype(np.int64)
         best[L2 > np.maximum(L0, L1)] = 2
         top = np.maximum(np.maximum(L0, L1), L2)
@@ -588,16 +589,18 @@ class Bisection:
         new_hi = np.concatenate([mid_of, mid_of, m])
         tgt[2 * k:] = np.minimum(t_mid[j], tgt[2 * k:])
         first = E.size
+        len_mo = lengths(rows(mid_pos, j), X[2 * k:])
         E.append(v=np.stack([ends_opp, new_hi], axis=1), key=(ends_opp << _SHIFT) | new_hi, tgt=tgt,
-                 len=np.concatenate([half_len, half_len, lengths(rows(mid_pos, j), X[2 * k:])]))
+                 len=np.concatenate([half_len, half_len, len_mo]))
         from_lo = vi == lo[j]
         e_vi = np.where(from_lo, j, j + k) + first
         e_vj = np.where(from_lo, j + k, j) + first
         e_mo = np.arange(first + 2 * k, first + 2 * k + len(t), dtype=np.int64)
         t3 = 3 * t
-        tv[t3], tv[t3 + 1], tv[t3 + 2] = vi, m, opp  # column by column: cheaper than rows
-        te[t3], te[t3 + 1], te[t3 + 2] = e_vi, e_mo, e_prev
-        tw[t3], tw[t3 + 1], tw[t3 + 2] = w_i, w_mid, w_opp
+        t4, t5 = t3 + 1, t3 + 2
+        tv[t3], tv[t4], tv[t5] = vi, m, opp  # column by column: cheaper than rows
+        te[t3], te[t4], te[t5] = e_vi, e_mo, e_prev
+        tw[t3], tw[t4], tw[t5] = w_i, w_mid, w_opp
         t2 = T.append(v=np.stack([m, vj, opp], axis=1), e=np.stack([e_vj, e_next, e_mo], axis=1),
                       src=src, wrow=np.stack([w_mid, w_j, w_opp], axis=1))
         # triangles of the edges, through the flat (2 cap,) view
@@ -609,8 +612,12 @@ class Bisection:
         E.tri[first + 2 * k:E.size, 0] = t
         E.tri[first + 2 * k:E.size, 1] = t2
         changed = np.concatenate([t, t2])
+        # slots of t: (vi-m: half, m-opp, opp-vi); of t2: (m-vj: half, vj-opp, opp-m)
+        half = half_len[j]
         self._update_best(changed, (np.concatenate([e_vi, e_vj]), np.concatenate([e_mo, e_next]),
-                                    np.concatenate([e_prev, e_mo])))
+                                    np.concatenate([e_prev, e_mo])),
+                          (np.concatenate([half, half]), np.concatenate([len_mo, E.len[e_next]]),
+                           np.concatenate([E.len[e_prev], len_mo])))
         return changed, first
 
 
