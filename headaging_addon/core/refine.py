@@ -466,7 +466,7 @@ def csr_matrix(data, indices, indptr, shape):
     """``scipy.sparse.csr_matrix((data, indices, indptr), shape)``, with the int32 index arrays scipy
     would choose made here (scipy's own check and cast cost several times more)."""
     if max(shape) <= _INT32_MAX and len(data) <= _INT32_MAX:
-        indices, indptr = indices.astype(np.int32), indptr.astype(np.int32)
+        indices, indptr = indices.astype(np.int32, copy=False), indptr.astype(np.int32, copy=False)
     return sparse.csr_matrix((data, indices, indptr), shape=shape)
 
 

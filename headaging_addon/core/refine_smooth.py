@@ -120,9 +120,11 @@ def _corners_of(nbh, fv, fs, verts):
 
 
 def _hermite(s):
-    """The cubic Hermite basis (h00, h10, h01, h11) at parameters ``s`` (k,)."""
+    """The cubic Hermite basis (h00, h10, h01, h11) at parameters ``s`` (k,), with the halves
+    0.5 h10, -0.5 h10 and 0.5 h11 that the curve weights use."""
     s2, s3 = s**2, s**3
-    return 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+    h10, h11 = s3 - 2 * s2 + s, s3 - s2
+    return 2 * s3 - 3 * s2 + 1, h10, -2 * s3 + 3 * s2, h11, 0.5 * h10, -0.5 * h10, 0.5 * h11
 
 
 def _curve_weights(basis, has_a, has_b):
@@ -130,10 +132,12 @@ def _curve_weights(basis, has_a, has_b):
     basis at the curve parameter; where ``a'`` (``b'``) is missing its tangent is the chord.
 
     m_a = (b - a') / 2 or b - a; m_b = (b' - a) / 2 or b - a."""
-    h00, h10, h01, h11 = basis
-    wa = h00 - np.where(has_a, 0.0, h10) - np.where(has_b, 0.5 * h11, h11)
-    wb = h01 + np.where(has_a, 0.5 * h10, h10) + np.where(has_b, 0.0, h11)
-    return wa, wb, np.where(has_a, -0.5 * h10, 0.0), np.where(has_b, 0.5 * h11, 0.0)
+    h00, h10, h01, h11, half10, minus_half10, half11 = basis
+    if has_a.all() and has_b.all():  # the same values without the selections (x - 0.0 is x)
+        return h00 - half11, (h01 + half10) + 0.0, minus_half10, half11
+    wa = h00 - np.where(has_a, 0.0, h10) - np.where(has_b, half11, h11)
+    wb = h01 + np.where(has_a, half10, h10) + np.where(has_b, 0.0, h11)
+    return wa, wb, np.where(has_a, minus_half10, 0.0), np.where(has_b, half11, 0.0)
 
 
 def smooth_weights(bis, n, fv, fs, faces_sorted=None):
