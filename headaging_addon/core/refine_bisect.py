@@ -476,16 +476,23 @@ class Bisection:
     def _suitable(self, faces):
         """Faces that :meth:`_activate` accepts: triangles and quads, distinct corners, not flat."""
         fs, fv = self.fs, self.fv
-        sizes = fs[faces + 1] - fs[faces]
+        start = fs[faces]
+        sizes = fs[faces + 1] - start
         ok = (sizes == 3) | (sizes == 4)
-        # corners 0..3 of each face; a triangle repeats its corner 2
-        q = fv[np.minimum(fs[faces, None] + np.arange(4), fs[faces + 1, None] - 1)]
-        distinct = _distinct_corners(fv, fs[faces], sizes)
-        P = rows(self.V, q)
-        n1 = cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-        n2 = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0])
-        scale = lengths(P[:, 0], P[:, 2]) ** 2
-        flat = (norm(n1) <= 1e-12 * scale) | ((sizes == 4) & (norm(n2) <= 1e-12 * scale))
+        distinct = _distinct_corners(fv, start, sizes)
+        # corners 0..3 of each face (a triangle repeats its corner 2), coordinate by coordinate
+        last = start + sizes - 1
+        q = np.stack([fv[start], fv[start + 1], fv[start + 2], fv[np.minimum(start + 3, last)]])  # (4, m)
+        P = np.ascontiguousarray(rows(self.V, q).transpose(2, 0, 1))  # (coordinate, corner, face)
+        d = P[:, 1:] - P[:, :1]  # corner 0 to corners 1, 2, 3
+        u, w, x = d[:, 0], d[:, 1], d[:, 2]
+
+        def norm_cross(a, b):
+            c0, c1, c2 = a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+            return np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+
+        scale = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) ** 2
+        flat = (norm_cross(u, w) <= 1e-12 * scale) | ((sizes == 4) & (norm_cross(w, x) <= 1e-12 * scale))
         return ok & distinct & ~flat
 
     def _longest(self, tris):
