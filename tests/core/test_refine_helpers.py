@@ -166,3 +166,19 @@ def test_not_in_sorted_with_a_spread_pool():
     b = np.unique(rng.integers(0, 10**9, 50))  # too spread for the membership table
     a = np.concatenate([rng.choice(b, 20), rng.integers(0, 10**9, 20)])
     assert np.array_equal(rb.not_in_sorted(a, b), a[~np.isin(a, b)])
+
+
+def test_plans_sharing_a_prepared_topology_do_not_see_each_other():
+    # one prepared topology serves many plans (its work arrays are reused): each is as if alone
+    V, F = np.meshgrid(np.linspace(0, 1, 13), np.linspace(0, 1, 13))
+    V = np.stack([V.ravel(), F.ravel(), 0.1 * np.cos(3 * V.ravel())], axis=1)
+    idx = np.arange(169).reshape(13, 13)
+    fv, fs = mesh.faces_from_array(np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4))
+    targets = [np.where(np.linalg.norm(V[:, :2] - c, axis=1) < r, h, np.inf)
+               for c, r, h in (((0.3, 0.3), 0.3, 0.02), ((0.7, 0.6), 0.15, 0.05), ((0.5, 0.5), 0.45, 0.03))]
+    shared = refine.prepare_refinement(len(V), fv, fs)
+    for target in targets + targets[::-1]:
+        again = refine.plan_refinement(V, fv, fs, target, topology=shared, smooth=True)
+        fresh = refine.plan_refinement(V, fv, fs, target, topology=refine.prepare_refinement(len(V), fv, fs),
+                                       smooth=True)
+        assert again.n_new_verts > 0 and again.to_dict() == fresh.to_dict()
