@@ -234,8 +234,10 @@ class Columns:
             setattr(self, name, np.empty((self.initial_rows,) + shape, dtype))
 
     def append(self, **values):
-        """Append rows (values for every column without a default); returns their indices."""
-        k = len(next(iter(values.values())))
+        """Append rows (values for every column without a default; a tuple of (k,) arrays fills the
+        columns of a 2-D one); returns their indices."""
+        first_value = next(iter(values.values()))
+        k = len(first_value[0] if isinstance(first_value, tuple) else first_value)
         start, need = self.size, self.size + k
         cap = len(getattr(self, next(iter(self._spec))))
         if need > cap:
@@ -246,7 +248,12 @@ class Columns:
                 grown[:start] = old[:start]
                 setattr(self, name, grown)
         for name, value in values.items():
-            getattr(self, name)[start:need] = value
+            if isinstance(value, tuple):  # column by column: no stacked copy
+                column = getattr(self, name)
+                for c, part in enumerate(value):
+                    column[start:need, c] = part
+            else:
+                getattr(self, name)[start:need] = value
         for name, default in self._defaults:
             if name not in values:
                 getattr(self, name)[start:need] = default
@@ -358,7 +365,7 @@ class Bisection:
         them quad diagonals, the others edges of the base mesh; returns their ids."""
         base = np.ones(len(lo), bool)
         base[:n_diagonals] = False
-        return self.E.append(v=np.stack([lo, hi], axis=1), len=lengths(rows(self.V, lo), rows(self.V, hi)),
+        return self.E.append(v=(lo, hi), len=lengths(rows(self.V, lo), rows(self.V, hi)),
                              tgt=np.minimum(self.target[lo], self.target[hi]), key=(lo << _SHIFT) | hi,
                              base=base)  # tri -1, alive, not checked nor marked: the defaults
 
@@ -597,7 +604,7 @@ class Bisection:
         tgt[2 * k:] = np.minimum(t_mid[j], tgt[2 * k:])
         first = E.size
         len_mo = lengths(rows(mid_pos, j), X[2 * k:])
-        E.append(v=np.stack([ends_opp, new_hi], axis=1), key=(ends_opp << _SHIFT) | new_hi, tgt=tgt,
+        E.append(v=(ends_opp, new_hi), key=(ends_opp << _SHIFT) | new_hi, tgt=tgt,
                  len=np.concatenate([half_len, half_len, len_mo]))
         from_lo = vi == lo[j]
         e_vi = np.where(from_lo, j, j + k) + first
@@ -608,8 +615,7 @@ class Bisection:
         tv[t3], tv[t4], tv[t5] = vi, m, opp  # column by column: cheaper than rows
         te[t3], te[t4], te[t5] = e_vi, e_mo, e_prev
         tw[t3], tw[t4], tw[t5] = w_i, w_mid, w_opp
-        t2 = T.append(v=np.stack([m, vj, opp], axis=1), e=np.stack([e_vj, e_next, e_mo], axis=1),
-                      src=src, wrow=np.stack([w_mid, w_j, w_opp], axis=1))
+        t2 = T.append(v=(m, vj, opp), e=(e_vj, e_next, e_mo), src=src, wrow=(w_mid, w_j, w_opp))
         # triangles of the edges, through the flat (2 cap,) view
         et_flat = E.tri.reshape(-1)
         at = 2 * e_next
