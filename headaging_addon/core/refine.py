@@ -423,7 +423,7 @@ def _min_corner_angle(V, fv, fs, faces):
     for s in (3, 4):
         sel = faces[sizes == s]
         if len(sel):
-            corners = rb.rows(V, fv[fs[sel, None] + np.arange(s)])
+            corners = rb.rows(V, fv[rb.ranges(fs[sel], np.full(len(sel), s))]).reshape(-1, s, 3)
             worst = min(worst, float(np.degrees(rb.polygon_angles(corners, radians=True).min())))
     return worst
 

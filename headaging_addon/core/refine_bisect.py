@@ -351,11 +351,9 @@ class Bisection:
             marked = np.flatnonzero(E.view("marked"))
             if not len(marked):
                 return self
-            changed, first = self._split(self._terminal(marked))
+            changed, first, has = self._split(self._terminal(marked))
             # marks persist until their edge is halved; new marks: too-long new edges, and the
             # longest edge of a changed triangle that holds a marked edge
-            te, c3 = self.T.e.reshape(-1), 3 * changed
-            has = E.marked[te[c3]] | E.marked[te[c3 + 1]] | E.marked[te[c3 + 2]]
             too_long = np.flatnonzero(E.len[first:E.size] > E.tgt[first:E.size]) + first  # of the new edges
             fresh = np.concatenate([too_long, self._longest(changed[has])])
         raise HeadagingError(f"refinement did not finish within {MAX_ROUNDS} rounds")
@@ -374,14 +372,19 @@ class Bisection:
         # a stable sort; ids below 2**16 let numpy use its radix sort
         order = np.argsort(edges.astype(np.uint16) if self.E.size <= 1 << 16 else edges, kind="stable")
         edges, tris = edges[order], tris[order]
-        first = np.searchsorted(edges, edges, side="left")
-        t = rows(self.E.tri, edges)
-        slot = (t[:, 0] >= 0).astype(np.int64) + (t[:, 1] >= 0) + np.arange(len(edges)) - first
+        # each entry's rank among the entries of its edge (they are adjacent now)
+        place = np.arange(len(edges))
+        run_start = np.empty(len(edges), np.int64)
+        if len(edges):
+            run_start[0] = 0
+            np.maximum.accumulate(np.where(edges[1:] != edges[:-1], place[1:], 0), out=run_start[1:])
+        tri = self.E.tri.reshape(-1)  # flat (2 cap,) view
+        slot = (tri[2 * edges] >= 0).astype(np.int64) + (tri[2 * edges + 1] >= 0) + place - run_start
         if np.any(slot > 1):
             lo, hi = self.E.v[edges[np.argmax(slot > 1)]]
             raise MeshError(f"edge {lo}-{hi} is used by more than two faces (non-manifold) "
                             "where the mesh must be refined")
-        self.E.tri[edges, slot] = tris
+        tri[2 * edges + slot] = tris
 
     def _update_best(self, tris, edges=None, lengths=None):
         """Slot of the longest edge of triangles ``tris``; ties go to the larger edge key.
@@ -546,7 +549,8 @@ class Bisection:
 
     def _split(self, terminal):
         """Halve the ``terminal`` edges in all their triangles (one round, conforming); returns the
-        changed and added triangles and the first new edge (the new edges are ``first .. E.size - 1``)."""
+        changed and added triangles, the first new edge (the new edges are ``first .. E.size - 1``)
+        and which of those triangles hold a marked edge."""
         E, T = self.E, self.T
         p, n = self.P.size, self.n
         k = len(terminal)
@@ -631,7 +635,9 @@ class Bisection:
                                     np.concatenate([e_prev, e_mo])),
                           (np.concatenate([half, half]), np.concatenate([len_mo, E.len[e_next]]),
                            np.concatenate([E.len[e_prev], len_mo])))
-        return changed, first
+        # which changed triangles hold a marked edge: only their old edges can be marked
+        has = np.concatenate([E.marked[e_prev], E.marked[e_next]])
+        return changed, first, has
 
 
 def _distinct_corners(fv, start, sizes):
