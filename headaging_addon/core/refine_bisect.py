@@ -435,10 +435,13 @@ class Bisection:
         quad = sizes == 4
         ntri = np.where(quad, 2, 1)
         first = np.cumsum(ntri) - ntri
-        place = np.empty((int(ntri.sum()), 3), np.int64)  # each triangle corner's place in its face
-        place[first[~quad]] = np.arange(3)
         st = fs[faces]
-        place[first[quad]], place[first[quad] + 1] = _split_quads(self.V, fv[st[quad, None] + np.arange(4)])
+        # each triangle's kind (a row of _PLACES: its corners' places in its face)
+        kind = np.zeros(int(ntri.sum()), np.int64)  # a triangle face as it is
+        use13 = _split_quads(self.V, fv[ranges(st[quad], np.full(int(quad.sum()), 4))].reshape(-1, 4))
+        kind[first[quad]] = 1 + 2 * use13
+        kind[first[quad] + 1] = 2 + 2 * use13
+        place = rows(_PLACES, kind)
         tri = fv[np.repeat(st, ntri)[:, None] + place]
         src = np.repeat(faces, ntri)
         Pt = np.ascontiguousarray(rows(self.V, tri).transpose(2, 1, 0))  # (coordinate, corner, triangle)
@@ -649,13 +652,13 @@ def _distinct_corners(fv, start, sizes):
     return distinct & ((sizes == 3) | ((c3 != c0) & (c3 != c1) & (c3 != c2)))
 
 
-_QUAD_02 = np.array([[0, 1, 2], [0, 2, 3]])  # corner places of the two triangles, per diagonal
-_QUAD_13 = np.array([[1, 2, 3], [1, 3, 0]])
+# corner places of a triangle face; of the two triangles of a quad cut along 0-2; along 1-3
+_PLACES = np.array([[0, 1, 2], [0, 1, 2], [0, 2, 3], [1, 2, 3], [1, 3, 0]])
 
 
 def _split_quads(V, q):
-    """Split quads ``q`` (m, 4) into two triangles each along the shorter diagonal: the corner places
-    (m, 3) of the first triangles and of the second ones.
+    """Split quads ``q`` (m, 4) into two triangles each along the shorter diagonal: whether the cut
+    runs along 1-3 (m,) bool (else 0-2).
 
     The other diagonal is used when the shorter one would give a triangle facing against the
     quad (a non-convex quad whose shorter diagonal runs outside it). Ties take diagonal 0-2.
@@ -676,6 +679,4 @@ def _split_quads(V, q):
     facing = (c[0] * normal[0] + c[2] * normal[2]) + c[1] * normal[1] > 0
     ok02 = facing[0] & facing[1]
     ok13 = facing[2] & facing[3]
-    use13 = np.where(ok02 == ok13, d13 < d02, ok13)
-    return (np.where(use13[:, None], _QUAD_13[0], _QUAD_02[0]),
-            np.where(use13[:, None], _QUAD_13[1], _QUAD_02[1]))
+    return np.where(ok02 == ok13, d13 < d02, ok13)
