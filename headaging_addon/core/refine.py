@@ -66,7 +66,7 @@ Cost: the work grows with the refined region, not the mesh. Pass ``topology=prep
 as a pair ``(vertices, targets)`` to make a plan cost independent of the mesh size (with an (n,)
 ``max_edge`` array, two vectorised passes over it remain); without ``topology`` each plan does a
 few vectorised O(corners) scans and hashes the face arrays. Measured (bench_wrinkle, 1M-vertex
-grid, 5 077 new vertices in 4 rounds, smooth placement, loaded 2-core machine): about 8.5 ms CPU a
+grid, 5 077 new vertices in 4 rounds, smooth placement, loaded 2-core machine): about 8 ms CPU a
 plan (12.5 ms before the rework of Dec 2026, with byte-identical plans). The arrays are a few
 thousand rows long, so the cost is the number of numpy calls and their kind (numpy 1.26): 2-D row
 gathers go through ``np.take`` (:func:`.refine_bisect.rows`, 3-4x faster than fancy indexing);
