@@ -67,15 +67,38 @@ def sorted_distinct(a):
     return a[keep]
 
 
+def _compact(a):
+    """The smallest value of ``a`` and the span of its values, when that span is small enough
+    for a table over it (else None)."""
+    if not len(a):
+        return None
+    lo, hi = a.min(), a.max()
+    return (lo, hi - lo + 1) if hi - lo < 32 * len(a) + 1024 else None
+
+
 def sorted_unique(a):
-    """``np.unique(a)`` for a 1-D integer ``a``, through numpy's stable sort (timsort; faster than
-    the default sort on the partly ordered few thousand ids met here)."""
-    return sorted_distinct(np.sort(a, kind="stable"))
+    """``np.unique(a)`` for a 1-D integer ``a``: through a table of the values present when their
+    range is compact, else numpy's stable sort (timsort; faster than the default sort on the
+    partly ordered few thousand ids met here)."""
+    compact = _compact(a)
+    if compact is None:
+        return sorted_distinct(np.sort(a, kind="stable"))
+    lo, span = compact
+    present = np.zeros(span, bool)
+    present[a - lo] = True
+    return np.flatnonzero(present) + lo
 
 
 def unique_inverse(a):
     """``np.unique(a, return_inverse=True)`` for a 1-D integer ``a`` (through a stable argsort,
-    several times faster than numpy's default sort on a few thousand int64 in numpy 1.26)."""
+    several times faster than numpy's default sort on a few thousand int64 in numpy 1.26; through
+    a table of the values present when their range is compact)."""
+    compact = _compact(a)
+    if compact is not None:
+        lo, span = compact
+        present = np.zeros(span, bool)
+        present[a - lo] = True
+        return np.flatnonzero(present) + lo, np.cumsum(present)[a - lo] - 1
     perm = np.argsort(a, kind="stable")
     s = a[perm]
     first = np.empty(len(a), bool)

@@ -73,9 +73,11 @@ def test_added_faces_are_grouped_by_source_in_creation_order():
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_sorted_set_helpers_match_numpy(seed):
+@pytest.mark.parametrize("spread", [50, 10**12])  # a compact range (tables) or not (sorts)
+def test_sorted_set_helpers_match_numpy(seed, spread):
     rng = np.random.default_rng(seed)
-    a = rng.integers(0, 50, rng.integers(0, 300))
+    a = rng.integers(0, spread, rng.integers(0, 300))
+    a = np.concatenate([a, a[: len(a) // 3]])  # repeats
     assert np.array_equal(rb.sorted_unique(a), np.unique(a))
     assert np.array_equal(rb.sorted_distinct(np.sort(a)), np.unique(a))
     got, inverse = rb.unique_inverse(a)
