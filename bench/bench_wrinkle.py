@@ -22,8 +22,12 @@ vertices; path 15, band 4, refine 21, factors 3.5, fold check 3.5 ms), ratio 1M 
 37-38 ms CPU (path 11.5, band 3.4, refine 12.2, factors 3.2, fold check 3.4 ms) and, after fewer and
 cheaper numpy calls in the path, band, factors and fold check (bit-for-bit the same results), 31-33 ms
 CPU on a busy machine in the same A/B run (path 10.0, band 2.7, refine 12.2, factors 2.6, fold check
-1.8 ms; the rest is the patch, the combination and the displacement). The refinement plan is now the
-largest stage.
+1.8 ms; the rest is the patch, the combination and the displacement). A further round (bit-for-bit
+the same paths, byte-identical plans; fewer numpy calls per projection pass and a centroid walk
+before the exact one in the path, lookup tables instead of sorts and searches in the refinement)
+brought it to 22.5-23.5 ms wall on a quiet machine (path 6, band 2.5, refine 8, factors 2.4, fold
+check 1.9 ms), 1M / 50k ratio 0.96-1.01, whole-mesh baseline 47x slower. The per-call numpy
+overhead now sets most of what is left: a tiny band still costs about 3 ms of refinement.
 """
 
 from __future__ import annotations
