@@ -24,12 +24,15 @@ module carries it out with bulk array writes (no bmesh: several times faster, se
   interpolated and renormalised on the new corners.
 Attributes whose value is the same everywhere (often the selection flags) are written as that
 constant. STRING attributes outside the POINT domain are removed (they cannot be written in
-bulk). Blender data kept outside attributes (multires displacements, Freestyle marks in Blender
-4.5) is not rewritten: it would stay at the old indices, so the services refuse multires meshes.
+bulk). Freestyle marks are attributes in Blender 5.0 (``freestyle_edge``, ``freestyle_face``); in
+4.5 they live outside the attributes and are carried separately by the same rules (a piece of a
+split edge keeps the mark, a face takes its source face's). Multires displacements are not
+rewritten: they would stay at the old indices, so the services refuse multires meshes.
 """
 
 from __future__ import annotations
 
+import bpy
 import numpy as np
 
 from . import meshio
@@ -333,6 +336,21 @@ def _vertex_group_rows(obj, mesh, plan):
     return out
 
 
+def _freestyle_marks(mesh):
+    """Blender 4.5's Freestyle marks, kept outside the attributes: ``(edge marks (e,) bool,
+    face marks (m,) bool)``, each None when nothing is marked or when the marks are attributes
+    (Blender 5.0, where the attribute loop carries them)."""
+    out = []
+    for items, rna in ((mesh.edges, bpy.types.MeshEdge), (mesh.polygons, bpy.types.MeshPolygon)):
+        marks = None
+        if "use_freestyle_mark" in rna.bl_rna.properties:
+            buf = np.zeros(len(items), dtype=bool)
+            items.foreach_get("use_freestyle_mark", buf)
+            marks = buf if buf.any() else None
+        out.append(marks)
+    return out
+
+
 def _refined_layers(mesh, plan, counts, kc, face_src, edge_src, edge_face):
     """Every attribute of ``mesh`` (but the topology ones) for the refined element counts.
 
@@ -411,6 +429,8 @@ def apply_plan(plan, obj, mesh=None, *, base=None):
     E = _int_attr(mesh, ".edge_verts", e, 2)
     ce = _int_attr(mesh, ".corner_edge", k)
     edge_layers = any(_varies(a) for a in mesh.attributes if a.domain == "EDGE" and a.name not in _STRUCTURE)
+    edge_marks, face_marks = _freestyle_marks(mesh)
+    edge_layers = edge_layers or edge_marks is not None
     E2, ce2, edge_src, edge_face = refined_edges(plan, fv, fs, E, ce, sources=edge_layers, kept=kc)
     p, e2, k2, m2 = plan.n_new_verts, len(E2), len(fv2), len(fs2) - 1
     if min(e2 - e, k2 - k, m2 - m) < 0:
@@ -445,6 +465,10 @@ def apply_plan(plan, obj, mesh=None, *, base=None):
     mesh.polygons.foreach_set("loop_start", fs2[:-1].astype(np.int32))
     for name, data in layers:
         _write(attrs[name], data)
+    if edge_marks is not None:
+        mesh.edges.foreach_set("use_freestyle_mark", _take(edge_marks, edge_src))
+    if face_marks is not None:
+        mesh.polygons.foreach_set("use_freestyle_mark", face_marks[face_src])
     for g, (rows, vals) in groups.items():
         add = obj.vertex_groups[g].add
         order = np.argsort(vals, kind="stable")  # one call per distinct weight (a group of 1.0s: one call)

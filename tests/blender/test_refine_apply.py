@@ -156,6 +156,41 @@ def test_refined_mesh_carries_every_domain(fresh_blend, dressed):
     np.testing.assert_array_equal(seam2[n_kept:], pieces)
 
 
+def _set_freestyle(me, edge_marks, face_marks):
+    """Freestyle marks: BOOLEAN attributes in Blender 5.0, ``use_freestyle_mark`` in 4.5."""
+    if "use_freestyle_mark" in bpy.types.MeshEdge.bl_rna.properties:
+        me.edges.foreach_set("use_freestyle_mark", edge_marks)
+        me.polygons.foreach_set("use_freestyle_mark", face_marks)
+    else:
+        me.attributes.new("freestyle_edge", "BOOLEAN", "EDGE").data.foreach_set("value", edge_marks)
+        me.attributes.new("freestyle_face", "BOOLEAN", "FACE").data.foreach_set("value", face_marks)
+
+
+def _get_freestyle(me):
+    if "use_freestyle_mark" in bpy.types.MeshEdge.bl_rna.properties:
+        e, f = np.zeros(len(me.edges), bool), np.zeros(len(me.polygons), bool)
+        me.edges.foreach_get("use_freestyle_mark", e)
+        me.polygons.foreach_get("use_freestyle_mark", f)
+        return e, f
+    return _read(me, "freestyle_edge")[:, 0], _read(me, "freestyle_face")[:, 0]
+
+
+def test_freestyle_marks_follow_like_seams(fresh_blend, dressed):
+    """Freestyle edge marks on the seam edges end up exactly where the seams do (pieces of a split
+    edge keep the mark, edges inside an old face get none); face marks come from the source face.
+    In 4.5 the marks are not attributes, so this checks their separate path."""
+    obj, plan = dressed
+    me = obj.data
+    seam0 = _read(me, "uv_seam")[:, 0].astype(bool)
+    faces0 = np.arange(len(me.polygons)) % 5 == 0
+    _set_freestyle(me, seam0, faces0)
+    ra.apply_plan(plan, obj)
+    edges2, faces2 = _get_freestyle(me)
+    assert edges2.sum() > seam0.sum()  # split marked edges give more marked pieces
+    np.testing.assert_array_equal(edges2, _read(me, "uv_seam")[:, 0].astype(bool))
+    np.testing.assert_array_equal(faces2, refine.apply_face_data(plan, faces0))
+
+
 def _on_segment(x, u, w, tol=1e-9):
     """(t,) True where the points ``x`` (t, 3) lie on the segment u-w."""
     d = w - u
