@@ -140,10 +140,20 @@ def _line(label, vertices, r):
 
 
 def main():
-    if not hasattr(bpy.types.Object, "headaging_age"):
+    registered = not hasattr(bpy.types.Object, "headaging_age")
+    if registered:
         headaging_addon.register()
     # a copy in a temporary folder: the aged texture is saved beside the .blend, not in the repository
     scratch = tempfile.mkdtemp(prefix="headaging_bench_age_")
+    try:
+        _run(scratch)
+    finally:  # (bench/run.py runs the next bench in this process: it registers the add-on again)
+        shutil.rmtree(scratch, ignore_errors=True)
+        if registered:
+            headaging_addon.unregister()
+
+
+def _run(scratch):
     bpy.ops.wm.open_mainfile(filepath=shutil.copy(SAMPLE, scratch))
     head = bpy.data.objects["Head"]
     age_service.use_image_texture(head, str(TEXTURES / "demo_young_albedo.png"))
@@ -163,7 +173,6 @@ def main():
     _line("synthetic grid, 24 keys", len(grid.data.vertices), measure(grid))
     cube = synthetic(2, "Cube")
     _line("drivers only (cube, 24 keys)", len(cube.data.vertices), measure(cube))
-    shutil.rmtree(scratch, ignore_errors=True)
 
 
 if __name__ == "__main__":
