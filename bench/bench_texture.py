@@ -4,7 +4,8 @@ against scipy.ndimage.gaussian_filter measured in the same run, and the composit
 Targets (issue 4): 4096^2 RGB <= 1 s (we hold the whole transfer to it, not only the
 Gaussian), sigma 2 vs 64 within 1.5x, >= 3x faster than scipy at sigma 32. Sigma 8 is
 printed too: the widest kernel the DCT cannot prune, so the slowest sigma. The compositor
-is timed at 2048^2 and 4096^2 (with bpy, when present).
+is timed at 2048^2 and 4096^2 (with bpy, when present). The sRGB decode and encode the texture
+command runs around the transfer are timed against the formula written as one ``np.where``.
 """
 
 import os
@@ -13,6 +14,7 @@ import time
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from headaging_addon.core.colour import linear_to_srgb, srgb_to_linear
 from headaging_addon.core.gaussian import DIRECT_MAX_RADIUS, gaussian_blur, kernel_radius
 from headaging_addon.core.quotient import quotient_transfer
 
@@ -36,6 +38,16 @@ def _images(n, seed=0):
     young = np.stack([0.4 + 0.1 * np.sin(6 * xx), 0.3 + 0.05 * np.cos(5 * yy), 0.2 + 0 * xx], -1)
     ref = young * (0.7 + 0.6 * rng.random((n, n, 1), dtype=np.float32))
     return young.astype(np.float32), ref.astype(np.float32)
+
+
+def _srgb_to_linear_formula(s):
+    s = np.clip(s, 0.0, None)
+    return np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _linear_to_srgb_formula(v):
+    v = np.clip(v, 0.0, None)
+    return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1.0 / 2.4) - 0.055).astype(np.float32)
 
 
 def main():
@@ -65,6 +77,12 @@ def main():
     mask[:, : N // 8] = 0
     t, _ = _timed(quotient_transfer, young, ref, 16.0, mask=mask, mode="luminance", repeat=3)
     print(f"  quotient_transfer (numpy, mask, luminance) sigma=16: {t:.3f} s")
+    for name, ours, formula in (("srgb_to_linear", srgb_to_linear, _srgb_to_linear_formula),
+                                ("linear_to_srgb", linear_to_srgb, _linear_to_srgb_formula)):
+        t, got = _timed(ours, young, repeat=3)
+        tf, want = _timed(formula, young, repeat=3)
+        print(f"  {name}: {t:.3f} s; the formula in one np.where {tf:.3f} s -> {tf / t:.1f}x "
+              f"(same values: {np.array_equal(got, want)})")
     try:
         import bpy  # noqa: F401
 
