@@ -22,3 +22,17 @@ def _far_from_path(V, path_points, distance):
 def far_from_path():
     """The function ``far_from_path(V, path_points, distance) -> (n,) bool``."""
     return _far_from_path
+
+
+def _key_positions(obj, name):
+    """(n, 3) float64 positions of the shape key ``name`` of ``obj``, read with foreach_get."""
+    kb = obj.data.shape_keys.key_blocks[name]
+    buf = np.empty(len(kb.data) * 3, dtype=np.float32)
+    kb.data.foreach_get("co", buf)
+    return buf.reshape(-1, 3).astype(np.float64)
+
+
+@pytest.fixture
+def key_positions():
+    """The function ``key_positions(obj, name) -> (n, 3)``."""
+    return _key_positions

@@ -42,13 +42,6 @@ def head(fresh_blend, hm08_dir):
     return obj_head(fresh_blend, hm08_dir / "head_skin.obj")
 
 
-def key_positions(obj, name):
-    kb = obj.data.shape_keys.key_blocks[name]
-    buf = np.empty(len(kb.data) * 3, dtype=np.float32)
-    kb.data.foreach_get("co", buf)
-    return buf.reshape(-1, 3).astype(np.float64)
-
-
 def test_properties_and_ui_are_registered(addon):
     assert hasattr(bpy.types.Object, "headaging_landmarks")
     for op in ("assign_landmark", "load_hm08_landmarks", "clear_landmarks", "age_shape"):
@@ -56,7 +49,7 @@ def test_properties_and_ui_are_registered(addon):
     assert bpy.types.HEADAGING_PT_shape.bl_parent_id == "HEADAGING_PT_main"
 
 
-def test_age_shape_writes_the_named_key_matching_the_core(head):
+def test_age_shape_writes_the_named_key_matching_the_core(head, key_positions):
     assert not bpy.ops.headaging.age_shape.poll()  # no landmarks yet
     assert bpy.ops.headaging.load_hm08_landmarks() == {"FINISHED"}
     assert len(head.headaging_landmarks.items) == len(lm.NAMES)

@@ -93,13 +93,6 @@ def meshio_key(kb):
     return buf.tobytes()
 
 
-def key_positions(obj, name):
-    kb = obj.data.shape_keys.key_blocks[name]
-    buf = np.empty(len(kb.data) * 3, dtype=np.float32)
-    kb.data.foreach_get("co", buf)
-    return buf.reshape(-1, 3).astype(np.float64)
-
-
 def plan_of(obj):
     return ws.load_aging(obj.headaging_wrinkles.record).plan
 
@@ -166,7 +159,7 @@ def test_remove_and_reorder(fresh_blend, hm08_dir):
 
 # ----------------------------------------------------------------------------- apply / clear
 
-def test_apply_aging_writes_crease_key_and_attribute(fresh_blend, hm08_dir, far_from_path):
+def test_apply_aging_writes_crease_key_and_attribute(fresh_blend, hm08_dir, far_from_path, key_positions):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     V0 = meshio.get_positions(obj.data)
@@ -242,7 +235,7 @@ def test_apply_aging_writes_crease_key_and_attribute(fresh_blend, hm08_dir, far_
     np.testing.assert_array_equal(wrinkled[outside], basis[outside])  # exactly unchanged
 
 
-def test_clear_restores_exactly_and_reapply_starts_from_original(fresh_blend, hm08_dir):
+def test_clear_restores_exactly_and_reapply_starts_from_original(fresh_blend, hm08_dir, key_positions):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     before = snapshot(obj)
@@ -329,7 +322,7 @@ def test_records_of_every_format_load(fresh_blend, hm08_dir, monkeypatch):
     assert ws.decode_record(ws.encode_record(record)) == record
 
 
-def test_groups_get_their_own_shape_keys_and_transfer(fresh_blend, hm08_dir):
+def test_groups_get_their_own_shape_keys_and_transfer(fresh_blend, hm08_dir, key_positions):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     V0 = meshio.get_positions(obj.data)
@@ -388,7 +381,7 @@ def test_save_reload_keeps_wrinkles_and_aging(fresh_blend, hm08_dir, tmp_path):
 
 # ----------------------------------------------------------------------------- transfer
 
-def test_transfer_to_five_derived_heads(fresh_blend, hm08_dir):
+def test_transfer_to_five_derived_heads(fresh_blend, hm08_dir, key_positions):
     bpy = fresh_blend
     obj = base_head(bpy, hm08_dir)
     add_forehead(obj)
@@ -448,7 +441,7 @@ def test_transfer_refuses_other_topology_and_changes_nothing(fresh_blend, hm08_d
     assert [snapshot(good), snapshot(other)] == before
 
 
-def test_replay_in_separate_process_is_identical(fresh_blend, hm08_dir, tmp_path):
+def test_replay_in_separate_process_is_identical(fresh_blend, hm08_dir, tmp_path, key_positions):
     """A CLI `wrinkle` in one process and `transfer` in another give what this process computes."""
     skin = hm08_dir / "head_skin.obj"
     derived = hm08_dir / f"{DERIVED[1]}.obj"
