@@ -87,7 +87,7 @@ from scipy import sparse
 from . import refine_bisect as rb
 from . import refine_smooth
 from .errors import HeadagingError, MeshError, TopologyMismatch
-from .mesh import check_faces
+from .mesh import check_faces, corner_face
 
 FORMAT = "headaging.refinement_plan"
 _INT32_MAX = np.iinfo(np.int32).max
@@ -131,7 +131,7 @@ def prepare_refinement(n_verts, face_verts, face_starts):
     order = np.argsort(small, kind="stable").astype(np.int64)  # radix sort for int32
     indptr = np.zeros(n_verts + 1, np.int64)
     np.cumsum(np.bincount(face_verts, minlength=n_verts), out=indptr[1:])
-    face_of = np.repeat(np.arange(len(face_starts) - 1, dtype=np.int64), np.diff(face_starts))
+    face_of = corner_face(face_starts)
     return RefineTopology(int(n_verts), len(face_starts) - 1, len(face_verts),
                           topology_fingerprint(face_verts, face_starts), indptr, order, face_of[order])
 
