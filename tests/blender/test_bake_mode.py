@@ -161,3 +161,36 @@ def test_operators_run_in_blender(fresh_blend, tmp_path):
     assert ms.has_maps(head)
     assert bpy.ops.headaging.clear_maps() == {"FINISHED"}
     assert not ms.has_maps(head)
+
+
+def _height_pixels(bpy, report):
+    img = bpy.data.images[report["images"][0]]
+    pixels = np.empty(img.size[0] * img.size[1] * img.channels, np.float32)
+    img.pixels.foreach_get(pixels)
+    return pixels
+
+
+def test_maps_bake_each_age_head_line_once_at_its_young_width(fresh_blend, tmp_path):
+    """Age Head keeps a line at two widths (``<name>`` and ``<name> wide``); the maps take the
+    young one alone, so a line baked with its twin gives the same height map as without it."""
+    from headaging_addon.blender.services import maps as ms
+    from headaging_addon.blender.services import wrinkles as ws
+
+    bpy = fresh_blend
+    head, _ = _head_with_wrinkles(bpy, tmp_path, ("forehead 2",))
+    alone = ms.apply_maps(head, size=256, pack=True)
+    young = _height_pixels(bpy, alone)
+    ms.clear_maps(head)
+    w = head.headaging_wrinkles.items["forehead 2"]
+    vertices = [p.vertex for p in w.points]
+    V = np.array([tuple(p.co) for p in w.points])
+    ws.add_wrinkle(head, V, vertices=vertices, name="forehead 2 wide", depth=w.depth, width=1.5 * w.width)
+    both = ms.apply_maps(head, size=256, pack=True)
+    assert [r["name"] for r in both["wrinkles"]] == ["forehead 2"]
+    assert np.array_equal(_height_pixels(bpy, both), young)
+    ms.clear_maps(head)
+    # a wider copy under another name is a wrinkle of its own: it changes the maps
+    ws.add_wrinkle(head, V, vertices=vertices, name="forehead 2 wider", depth=w.depth, width=1.5 * w.width)
+    third = ms.apply_maps(head, size=256, pack=True)
+    assert len(third["wrinkles"]) == 2
+    assert not np.array_equal(_height_pixels(bpy, third), young)

@@ -73,6 +73,25 @@ def specs_from_entries(entries):
     return out
 
 
+def one_width_per_line(specs):
+    """``specs`` without the old-width twins *Age Head* adds (``<name> wide``, the same line as
+    ``<name>`` at its old width). The maps combine wrinkles by the largest displacement, so both
+    widths of one line at full depth would give a narrow groove with wide shoulders; the maps keep
+    the young width, as ``bake --years`` does."""
+
+    def controls(s):
+        return s["vertices"] if s.get("vertices") is not None else s.get("points")
+
+    by_name = {s["name"]: controls(s) for s in specs}
+    suffix = wp.PresetWrinkle.WIDE_SUFFIX
+
+    def twin(s):
+        young = s["name"][: -len(suffix)] if s["name"].endswith(suffix) else None
+        return young in by_name and np.array_equal(by_name[young], controls(s))
+
+    return [s for s in specs if not twin(s)]
+
+
 def head_landmarks(obj, mesh, landmarks=None):
     """Landmarks ``{name: vertex}`` for the presets: given, else stored on ``obj``, else the hm08
     defaults when the mesh has the MakeHuman hm08 topology (nothing is stored on the object)."""
@@ -260,7 +279,9 @@ def apply_maps(
             raise HeadagingError(f"material {mat.name!r} has no Principled BSDF to take the wrinkle normals")
         if _output(mat) is None:
             raise HeadagingError(f"material {mat.name!r} has no active Material Output")
-    specs = [s.to_dict() for s in ws.wrinkle_specs(obj, meshio.get_positions(base_mesh(obj)))]
+    specs = one_width_per_line(
+        [s.to_dict() for s in ws.wrinkle_specs(obj, meshio.get_positions(base_mesh(obj)))]
+    )
     maps, uv_name = bake_object(obj, specs, size=size, margin=margin, uv=uv, progress=progress)
     if has_maps(obj):
         clear_maps(obj)
