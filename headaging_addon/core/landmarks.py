@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import HeadagingError
+from .mesh import unit as _unit
 
 #: Midline landmarks, top to bottom.
 MIDLINE = ("tr", "g", "n", "prn", "sn", "ls", "sto", "li", "pg", "gn")
@@ -164,11 +165,6 @@ class HeadFrame:
     def mirror(self):
         """(3, 3) reflection across the mid-sagittal plane (acts on displacement vectors)."""
         return np.eye(3) - 2.0 * np.outer(self.lateral, self.lateral)
-
-
-def _unit(v):
-    norm = np.linalg.norm(v)
-    return v / norm if norm > 0 else v
 
 
 def head_frame(P):

@@ -148,6 +148,13 @@ def face_normals(V, face_verts, face_starts, normalize=True):
     return N
 
 
+def unit(X):
+    """``X`` (..., 3) scaled to unit length along its last axis; zero vectors stay zero."""
+    X = np.asarray(X, dtype=np.float64)
+    norm = np.linalg.norm(X, axis=-1, keepdims=True)
+    return X / np.where(norm > 0, norm, 1.0)
+
+
 def _face_area_vectors(V, fv, fs):
     """Twice the vector area of every face (m, 3): for an all-quad mesh the cross product of the
     two diagonals, else Newell's sum (equal in exact arithmetic, not in their rounding)."""

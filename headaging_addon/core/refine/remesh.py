@@ -47,6 +47,7 @@ from scipy import sparse
 
 from ..errors import MeshError
 from ..mesh import corner_next, unique_edges, vertex_adjacency
+from ..mesh import unit as _unit
 from .plan import RefinementPlan, empty_plan
 from .topology import topology_fingerprint
 
@@ -54,10 +55,6 @@ MIN_ANGLE_DEG = 20.0
 GAIN = 1.05  # a flip must improve the alignment by 5 % (no flip-flop on near ties)
 MAX_PASSES = 12
 FLOOR = 0.05  # ... and by 5 % of the region's typical |D| (no flips on the noise of flat skin)
-
-
-def _unit(X):
-    return X / np.maximum(np.linalg.norm(X, axis=-1, keepdims=True), 1e-300)
 
 
 def _quad_diagonals(fv, fs):

@@ -31,6 +31,7 @@ from .. import landmarks as lm
 from ..csvfile import read_rows
 from ..demographics import sex_code
 from ..errors import HeadagingError
+from ..mesh import unit as _unit
 
 TABLE_PATH = os.path.join(lm.DATA_DIR, "soft_tissue_aging.csv")
 REGIONS = (
@@ -81,10 +82,6 @@ def wendland(q):
     """Wendland C2 kernel ``(1 - q)^4 (4 q + 1)`` for ``q < 1``, 0 beyond; 1 at ``q = 0``."""
     q = np.clip(np.asarray(q, dtype=np.float64), 0.0, 1.0)
     return (1.0 - q) ** 4 * (4.0 * q + 1.0)
-
-
-def _unit(v):
-    return v / np.linalg.norm(v)
 
 
 def region_anchors(P, frame, mm):
