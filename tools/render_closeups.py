@@ -54,6 +54,7 @@ from headaging_addon.core.wrinkles import presets as wp  # noqa: E402
 SAMPLE = REPO / "sample_blends" / "hm08_head.blend"
 REGIONS = ("forehead", "crows_feet", "glabellar")
 METHODS = ("bisect", "aligned")
+SIDED = ("crows_feet",)  # framed on one side
 AGE = 85.0
 
 
@@ -123,23 +124,31 @@ def skin_material():
     return mat
 
 
-def region_view(V, specs, frame):
-    """Target (3,), view distance, and the light's in-plane direction (3,) across the lines."""
-    pts = np.concatenate([V[s["vertices"]] for s in specs])
+def region_view(V, specs, frame, region, side="L"):
+    """Target (3,), view direction (3,, toward the camera), framed width and the light's in-plane
+    direction (3,) across the lines. Presets with sides (crow's feet) are framed on ``side`` only,
+    from a camera turned 35 degrees toward it (the temple faces sideways)."""
+    sided = [s for s in specs if s["name"].split()[1].startswith(side)] if region in SIDED else []
+    shown = sided or specs
+    pts = np.concatenate([V[s["vertices"]] for s in shown])
     target = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    view = frame.forward
+    if sided:
+        lateral = np.sign((target - V.mean(axis=0)) @ frame.right)
+        view = math.cos(math.radians(35)) * frame.forward + math.sin(math.radians(35)) * lateral * frame.right
     along = np.zeros(3)
-    for s in specs:
+    for s in shown:
         d = V[s["vertices"][-1]] - V[s["vertices"][0]]
         along += d if d @ frame.right >= 0 else -d  # lines' mean direction, signs aligned
-    along -= (along @ frame.forward) * frame.forward
+    along -= (along @ view) * view
     along /= np.linalg.norm(along)
-    across = np.cross(frame.forward, along)
+    across = np.cross(view, along)
     if across @ frame.up < 0:
         across = -across
-    lat = pts @ frame.right
-    up = pts @ frame.up
+    side_axis = np.cross(frame.up, view)
+    lat, up = pts @ side_axis, pts @ frame.up
     extent = max(lat.max() - lat.min(), 1.33 * (up.max() - up.min()), 0.03)
-    return target, extent, across
+    return target, view, extent, across
 
 
 class _Frame:
@@ -150,21 +159,21 @@ class _Frame:
         self.right = np.cross(self.up, self.forward)
 
 
-def setup_closeup(scene, frame, target, extent, across, args):
-    """Camera along forward framing ``extent`` metres wide; grazing sun from ``across``; faint fill."""
+def setup_closeup(scene, frame, view, target, extent, across, args):
+    """Camera along ``view`` framing ``extent`` metres wide; grazing sun from ``across``; faint fill."""
     for ob in [o for o in scene.objects if o.type in {"LIGHT", "CAMERA"}]:
         bpy.data.objects.remove(ob)
     cam_data = bpy.data.cameras.new("Closeup")
     cam_data.lens = 85.0
-    cam_data.clip_start = 0.01
+    cam_data.clip_start = 0.002  # the caption sits just beyond it, in front of the skin
     cam = bpy.data.objects.new("Closeup", cam_data)
     scene.collection.objects.link(cam)
     dist = 1.2 * extent * cam_data.lens / cam_data.sensor_width
-    cam.location = Vector(target + frame.forward * dist)
-    cam.rotation_euler = render._look(-frame.forward, frame.up)
+    cam.location = Vector(target + view * dist)
+    cam.rotation_euler = render._look(-view, frame.up)
     scene.camera = cam
     a = math.radians(args.light)
-    to_light = math.cos(a) * frame.forward + math.sin(a) * across
+    to_light = math.cos(a) * view + math.sin(a) * across
     sun_data = bpy.data.lights.new("Grazing", "SUN")
     sun_data.energy = 5.0
     sun_data.angle = math.radians(1.0)
@@ -175,7 +184,7 @@ def setup_closeup(scene, frame, target, extent, across, args):
     fill_data.energy = 0.4
     fill = bpy.data.objects.new("Fill", fill_data)
     scene.collection.objects.link(fill)
-    fill.rotation_euler = render._look(-frame.forward, frame.up)
+    fill.rotation_euler = render._look(-view, frame.up)
     if scene.world is None:
         scene.world = bpy.data.worlds.new("Closeup")
     scene.world.color = (0.01, 0.01, 0.012)
@@ -200,7 +209,7 @@ def render_region(head_data, frame, region, args, material):
     if args.lines == "clean":
         specs = clean_lines(V, fv, fs, specs)
     # the world frame is the object frame here (the sample head has an identity matrix)
-    target, extent, across = region_view(V, specs, frame)
+    target, view, extent, across = region_view(V, specs, frame, region)
     out = []
     for method in args.methods:
         t = time.perf_counter()
@@ -209,9 +218,9 @@ def render_region(head_data, frame, region, args, material):
         for other in scene.objects:
             if other.type == "MESH":
                 other.hide_render = other is not ob and other.name != "Eyes"
-        cam = setup_closeup(scene, frame, target, extent, across, args)
+        cam = setup_closeup(scene, frame, view, target, extent, across, args)
         label = f"{region} {method}" + ("" if ran == method else f" (ran {ran})")
-        render.caption(scene, cam, label)
+        render.caption(scene, cam, label).visible_shadow = False  # no text shadow on the skin
         path = render.render_png(scene, str(args.out / f"{region}_{method}.png"))
         added = sum(r["vertices_added"] for r in aging.wrinkles if r.get("enabled", True))
         print(
