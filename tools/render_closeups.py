@@ -20,8 +20,8 @@ falling back to bisection (greedy, in preset order; overlapping bands still fall
 Each close-up looks along the head's forward axis at the region's lines, under a sun grazing
 the skin at ``--light`` degrees from the view axis, coming from across the lines (from above for
 the forehead's horizontal lines, from the side for the glabella's vertical ones), plus a faint
-fill. Cycles on the CPU, no denoising (it would blur the shading defects), a few seconds per
-image. Writes ``<region>_<method>.png`` and a labelled sheet (rows: regions; columns: methods)
+fill. Cycles on the CPU, direct light only (no bounce noise) and no denoising (it would blur the
+shading defects), a few seconds per image. Writes ``<region>_<method>.png`` and a labelled sheet (rows: regions; columns: methods)
 into ``--out`` and prints, per image, the lines used, vertices added and the method that ran.
 Not part of the add-on.
 """
@@ -30,8 +30,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import struct
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -194,9 +196,12 @@ def setup_closeup(scene, frame, view, target, extent, across, args):
     r.resolution_percentage = 100
     r.image_settings.file_format = "PNG"
     r.image_settings.color_mode = "RGB"
+    r.image_settings.compression = 100
+    r.dither_intensity = 0.0  # no dither noise: smaller PNGs, and the shading steps stay as they are
     scene.cycles.device = "CPU"
     scene.cycles.samples = args.samples
     scene.cycles.use_denoising = False
+    scene.cycles.max_bounces = 0  # direct light only: no path-tracing noise on the shading looked at
     scene.view_settings.view_transform = "Standard"
     return cam
 
@@ -232,6 +237,36 @@ def render_region(head_data, frame, region, args, material):
     return out
 
 
+def write_png_rgb(path, rgb):
+    """Write (h, w, 3) uint8 pixels (row 0 at the top) as a PNG, each row filtered by its difference
+    to the row above ("Up"), deflated at level 9: a small file for README."""
+    h, w, _ = rgb.shape
+    up = np.diff(rgb.astype(np.int16), axis=0, prepend=0).astype(np.uint8)  # modulo 256
+    raw = np.concatenate([np.full((h, 1), 2, np.uint8), up.reshape(h, 3 * w)], axis=1).tobytes()
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 9))
+    Path(path).write_bytes(data + chunk(b"IEND", b""))
+    return path
+
+
+def sheet(paths, out_path, columns, gap=4):
+    """The renders ``paths`` in rows of ``columns`` on black, as an 8-bit RGB PNG."""
+    images = [render.read_png(p)[..., :3] for p in paths]
+    h, w = images[0].shape[:2]
+    rows = (len(images) + columns - 1) // columns
+    out = np.zeros((rows * h + (rows + 1) * gap, columns * w + (columns + 1) * gap, 3), np.float32)
+    for i, img in enumerate(images):
+        r, c = divmod(i, columns)
+        out[gap + r * (h + gap) : gap + r * (h + gap) + h, gap + c * (w + gap) : gap + c * (w + gap) + w] = (
+            img
+        )
+    return write_png_rgb(out_path, np.round(np.clip(out, 0.0, 1.0) * 255).astype(np.uint8))
+
+
 def _size(text):
     w, h = (int(x) for x in text.lower().split("x"))
     return w, h
@@ -261,8 +296,7 @@ def main(argv=None):
         if region not in wp.PRESETS:
             raise SystemExit(f"unknown preset {region!r}; known: {', '.join(wp.PRESETS)}")
         paths += render_region(head_data, frame, region, args, material)
-    sheet = render.contact_sheet(paths, str(args.out / args.sheet), columns=len(args.methods))
-    print(f"wrote {sheet}")
+    print(f"wrote {sheet(paths, args.out / args.sheet, len(args.methods))}")
 
 
 if __name__ == "__main__":
