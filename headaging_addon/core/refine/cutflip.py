@@ -14,8 +14,11 @@ when it is the best of both its triangles) until none gains; deterministic.
 
 from __future__ import annotations
 
+from itertools import chain
+
 import numpy as np
 
+from ..arrays import sorted_places
 from .faces import corner_angles
 
 MAX_ROUNDS = 6
@@ -24,13 +27,23 @@ GAIN = 1e-9  # radians a flip must gain
 
 
 def _labels(work, verts):
-    """(k, 4) int64 codes of the constraining lines each vertex lies on (-1: none)."""
+    """(k, 4) int64 codes of the constraining lines each vertex of ``verts`` (sorted, distinct) lies on
+    (the first 4 of each; -1: none)."""
     out = np.full((len(verts), 4), -1, np.int64)
-    for i, v in enumerate(verts.tolist()):
-        lab = work.labels.get(v)
-        if lab:
-            codes = [b * 1_000_003 + k for b, k in lab[:4]]
-            out[i, : len(codes)] = codes
+    labels = work.labels
+    if not labels or not len(verts):
+        return out
+    ids = np.fromiter(labels.keys(), np.int64, len(labels))
+    count = np.fromiter(map(len, labels.values()), np.int64, len(labels))
+    flat = np.fromiter(
+        chain.from_iterable(chain.from_iterable(labels.values())), np.int64, 2 * int(count.sum())
+    )
+    codes = flat[0::2] * 1_000_003 + flat[1::2]
+    owner = np.repeat(np.arange(len(ids)), count)
+    slot = np.arange(len(codes)) - np.repeat(np.cumsum(count) - count, count)
+    pos, hit = sorted_places(verts, ids)
+    use = hit[owner] & (slot < 4)
+    out[pos[owner[use]], slot[use]] = codes[use]
     return out
 
 
@@ -49,51 +62,67 @@ def improve_angles(work):
     L = _labels(work, verts)
     tv = inv.reshape(-1, 3)  # local vertex ids
     init = work.tinit[tris]
+    tri_min = _min_angle(X[tv])  # kept up to date: a flip sets its two triangles' values
+    state = (None, np.ones(len(tv), bool))
     for _ in range(MAX_ROUNDS):
-        if not _flip_round(work, tris, tv, init, X, L):
+        state = _flip_round(work, tris, tv, init, X, L, tri_min, *state)
+        if state is None:
             break
     work.tv[tris] = verts[tv]
 
 
-def _flip_round(work, tris, tv, init, X, L):
-    """One round of simultaneous flips; returns whether any edge flipped."""
+def _sort_halves(key, order):
+    """``np.argsort(key, kind="stable")`` of the half-edge keys (3m,), from the previous round's
+    ``order`` when given (the keys of the triangles not flipped are the same: nearly sorted already)."""
+    if order is not None:
+        o = order[np.argsort(key[order], kind="stable")]
+        k = key[o]
+        eq = k[1:] == k[:-1]
+        if not (eq[1:] & eq[:-1]).any():  # runs of at most two: each pair in half-edge order
+            i = np.flatnonzero(eq & (o[1:] < o[:-1]))
+            o[i], o[i + 1] = o[i + 1], o[i]
+            return o
+    return np.argsort(key, kind="stable")
+
+
+def _flip_round(work, tris, tv, init, X, L, tri_min, order, active):
+    """One round of simultaneous flips (``tri_min`` (m,): each triangle's smallest angle, updated).
+    Only pairs with an ``active`` (m,) triangle are looked at: one flipped or in a pair that gained in
+    the round before (any other pair is as it was then, and did not gain). Returns the half-edges'
+    order by key and the active triangles for the next round, or None when no edge flipped."""
     m = len(tv)
     a = tv.reshape(-1)
     b = tv[:, [1, 2, 0]].reshape(-1)
-    owner = np.repeat(np.arange(m), 3)
-    slot = np.tile(np.arange(3), m)
     nv = len(X)
     key = np.minimum(a, b) * nv + np.maximum(a, b)
-    key = key + init[owner] * (nv * nv)  # only triangles of one initial triangle pair up
-    order = np.argsort(key, kind="stable")
+    key += np.repeat(init, 3) * (nv * nv)  # only triangles of one initial triangle pair up
+    order = _sort_halves(key, order)
     ks = key[order]
     pair = np.flatnonzero(ks[1:] == ks[:-1])
-    if not len(pair):
-        return False
     h1, h2 = order[pair], order[pair + 1]  # the two half-edges of each inner edge
-    t1, t2 = owner[h1], owner[h2]
-    tri_min = _min_angle(X[tv])
-    look = (tri_min[t1] < FLIP_BELOW) | (tri_min[t2] < FLIP_BELOW)
+    t1, t2 = h1 // 3, h2 // 3
+    look = ((tri_min[t1] < FLIP_BELOW) | (tri_min[t2] < FLIP_BELOW)) & (active[t1] | active[t2])
     h1, h2, t1, t2 = h1[look], h2[look], t1[look], t2[look]
-    if not len(h1):
-        return False
+    s1, s2 = h1 % 3, h2 % 3
     p, q = a[h1], b[h1]
-    c = tv[t1, (slot[h1] + 2) % 3]
-    d = tv[t2, (slot[h2] + 2) % 3]
+    c = tv[t1, (s1 + 2) % 3]
+    d = tv[t2, (s2 + 2) % 3]
     lp, lq = L[p], L[q]
     fixed = ((lp[:, :, None] == lq[:, None, :]) & (lp[:, :, None] >= 0)).any(axis=(1, 2))
-    old = np.minimum(tri_min[t1], tri_min[t2])
-    n1, n2 = np.stack([c, p, d], axis=1), np.stack([d, q, c], axis=1)
-    new = np.minimum(_min_angle(X[n1]), _min_angle(X[n2]))
     # the flip is valid only for a convex pair: both new triangles turn the way the old one did
-    ref = np.cross(X[q] - X[p], X[c] - X[p])
-    ok = (np.einsum("ij,ij->i", np.cross(X[p] - X[c], X[d] - X[c]), ref) > 0) & (
-        np.einsum("ij,ij->i", np.cross(X[q] - X[d], X[c] - X[d]), ref) > 0
+    Xp, Xq, Xc, Xd = X[p], X[q], X[c], X[d]
+    ref = np.cross(Xq - Xp, Xc - Xp)
+    ok = (np.einsum("ij,ij->i", np.cross(Xp - Xc, Xd - Xc), ref) > 0) & (
+        np.einsum("ij,ij->i", np.cross(Xq - Xd, Xc - Xd), ref) > 0
     )
-    gain = np.where(ok & ~fixed & (c != d), new - old, -np.inf)
+    e = np.flatnonzero(ok & ~fixed & (c != d))  # the pairs that may flip
+    n1, n2 = np.stack([c[e], p[e], d[e]], axis=1), np.stack([d[e], q[e], c[e]], axis=1)
+    new1, new2 = _min_angle(X[n1]), _min_angle(X[n2])
+    gain = np.full(len(h1), -np.inf)
+    gain[e] = np.minimum(new1, new2) - np.minimum(tri_min[t1[e]], tri_min[t2[e]])
     cand = np.flatnonzero(gain > GAIN)
     if not len(cand):
-        return False
+        return None
     # an edge flips when it gains most in both its triangles (ties: the lower edge number)
     best = np.full(m, -np.inf)
     np.maximum.at(best, t1[cand], gain[cand])
@@ -104,11 +133,13 @@ def _flip_round(work, tris, tv, init, X, L):
     np.minimum.at(first, t2[top], top)
     top = top[(first[t1[top]] == top) & (first[t2[top]] == top)]
     if not len(top):
-        return False
-    _apply_flips(
-        work, tris, tv, t1[top], t2[top], p[top], q[top], c[top], d[top], slot[h1[top]], slot[h2[top]]
-    )
-    return True
+        return None
+    _apply_flips(work, tris, tv, t1[top], t2[top], p[top], q[top], c[top], d[top], s1[top], s2[top])
+    at = np.searchsorted(e, top)
+    tri_min[t1[top]], tri_min[t2[top]] = new1[at], new2[at]
+    active = np.zeros(m, bool)
+    active[t1[cand]] = active[t2[cand]] = True  # (the flipped ones among them)
+    return order, active
 
 
 def _apply_flips(work, tris, tv, t1, t2, p, q, c, d, s1, s2):
