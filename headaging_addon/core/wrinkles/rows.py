@@ -29,6 +29,7 @@ import numpy as np
 
 from .. import mesh as _mesh
 from .. import surface as _s
+from ..arrays import unique_inverse
 from ..refine.cut import CutField, plan_cut_refinement
 from . import erosion as _e
 from . import path as _path
@@ -142,8 +143,20 @@ class LineField:
         fs = np.r_[0, np.cumsum(np.bincount(owner, minlength=len(uniq)))]
         N = _mesh.face_normals(surface.V, fv, fs)
         self.seg_normal = N[inv][: len(line.seglen)]  # each segment: the normal at its first sample
+        self._last = (np.zeros((0, 3)), np.zeros(0))
 
     def __call__(self, X):
+        """The field at ``X`` (k, 3); the values of the last call are kept, and a call with the same
+        positions again (the band's vertices: once to choose the faces across the line, once to cut
+        them) returns a copy of them."""
+        last_X, last = self._last
+        if X.shape == last_X.shape and np.array_equal(X, last_X):
+            return last.copy()
+        out = self._values(X)
+        self._last = (np.array(X, dtype=np.float64), out.copy())
+        return out
+
+    def _values(self, X):
         line = self.line
         d, foot, arc, tangent = line.closest(X)
         seg = np.clip(np.searchsorted(line.cum, arc, side="right") - 1, 0, len(line.seglen) - 1)
@@ -190,7 +203,8 @@ def along_cut_field(spec, line, rows, surface):
     step = min(ALONG_ASPECT * gap, TAPER_STEP * tau)
     field = ArcField(line)
     owner, corners = _s.face_corners(surface, rows.faces)
-    inside = np.abs(rows.phi(surface.V[corners])) < spec.width
+    ids, inv = unique_inverse(corners)  # (each vertex once)
+    inside = (np.abs(rows.phi(surface.V[ids])) < spec.width)[inv]
     faces = rows.faces[np.bincount(owner, weights=inside, minlength=len(rows.faces)) > 0]
     arcs = np.sort(field(surface.V[np.unique(_s.face_corners(surface, faces)[1])]))
     anchors = [0.0]
