@@ -13,6 +13,8 @@ thin slab along a diagonal before the next field cuts it would leave needle-shar
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .. import arrays
@@ -251,16 +253,33 @@ def best_fans(positions, pv, pn, pcw):
     tv, tcw, owner = [], [], []
     for k in np.unique(pn).tolist():
         r = np.flatnonzero(pn == k)
-        fans = np.array([[[s, (s + t) % k, (s + t + 1) % k] for t in range(1, k - 1)] for s in range(k)])
-        if k == 3:
-            pick = np.zeros(len(r), np.int64)
-        else:
-            P = positions(pv[r, :k].reshape(-1)).reshape(len(r), k, 3)
-            T = P[:, fans.reshape(-1)].reshape(-1, 3, 3)
-            q = corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0))).min(axis=1)
-            pick = np.argmax(q.reshape(len(r), k, k - 2).min(axis=2), axis=1)
+        if k == 3:  # one fan
+            tv.append(pv[r, :3])
+            tcw.append(pcw[r, :3])
+            owner.append(r)
+            continue
+        fans, tris, which = _fans(k)
+        P = positions(pv[r, :k].reshape(-1)).reshape(len(r), k, 3)
+        T = P[:, tris.reshape(-1)].reshape(-1, 3, 3)  # each distinct triangle once
+        q = corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0))).min(axis=1).reshape(len(r), -1)
+        pick = np.argmax(q[:, which].reshape(len(r), k, k - 2).min(axis=2), axis=1)
         corners = fans[pick]  # (len(r), k - 2, 3)
         tv.append(np.take_along_axis(pv[r, :k], corners.reshape(len(r), -1), axis=1).reshape(-1, 3))
         tcw.append(pcw[r[:, None], corners.reshape(len(r), -1)].reshape(-1, 3, 4))
         owner.append(np.repeat(r, k - 2))
     return np.concatenate(tv), np.concatenate(tcw), np.concatenate(owner)
+
+
+@lru_cache(maxsize=64)
+def _fans(k):
+    """The fans of a k-gon: ``(fans (k, k - 2, 3) corner places, tris (u, 3) the distinct triangles
+    among them, which (k (k - 2),) each fan triangle's row in tris)``. A triangle met again with its
+    corners rotated is the same one (its angles are the same numbers in another order)."""
+    fans = np.array([[[s, (s + t) % k, (s + t + 1) % k] for t in range(1, k - 1)] for s in range(k)])
+    rows = {}
+    which = []
+    for a, b, c in fans.reshape(-1, 3).tolist():
+        rot = min((a, b, c), (b, c, a), (c, a, b))
+        which.append(rows.setdefault(rot, len(rows)))
+    tris = np.array(sorted(rows, key=rows.get))
+    return fans, tris, np.array(which)
