@@ -144,6 +144,7 @@ class Polyline:
         self._start = [np.ascontiguousarray(self.P[:-1, j]) for j in range(3)]
         self._dir = [np.ascontiguousarray(self.seg[:, j]) for j in range(3)]
         self._len2 = np.maximum(self.seglen * self.seglen, 1e-300)
+        self._tangent = self.seg / np.maximum(self.seglen, 1e-300)[:, None]
 
     def centres(self, spacing):
         """Points of the line at most ``spacing`` apart along it (plus both ends): ``(C (c, 3), gap)``.
@@ -180,7 +181,7 @@ class Polyline:
         flat = np.arange(0, q * 2 * k, 2 * k) + np.argmin(d2, axis=1)
         s, ub = np.take(cand, flat), np.take(u, flat)
         foot = np.take(self.P, s, axis=0) + ub[:, None] * np.take(self.seg, s, axis=0)
-        tangent = np.take(self.seg, s, axis=0) / np.maximum(np.take(self.seglen, s), 1e-300)[:, None]
+        tangent = np.take(self._tangent, s, axis=0)
         return np.sqrt(np.take(d2, flat)), foot, np.take(self.cum, s) + ub * np.take(self.seglen, s), tangent
 
     def closest_of(self, V, verts):
