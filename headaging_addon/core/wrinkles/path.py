@@ -43,7 +43,7 @@ All lengths are in object units; nothing depends on the mesh's scale.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
@@ -67,6 +67,8 @@ class WrinklePath:
     controls: np.ndarray  # (c,) int64, index in ``points`` of every control point
     graph_points: np.ndarray  # (g, 3) the unsmoothed face-neighbour path (for comparison)
     visited: int  # vertices examined by the path searches
+    # the projection tables built for this line (a cache: later projections near it reuse them)
+    projector: object = field(default=None, repr=False, compare=False)
 
     @property
     def length(self):
@@ -362,4 +364,6 @@ def wrinkle_path(
     proj.prime(np.concatenate([Gf, _chord_faces(surface, Q)]))
     P, faces, controls = smooth_on_surface(surface, G.copy(), Gf, pinned, spacing, iterations, projector=proj)
     P, faces = round_controls(surface, P, faces, controls, projector=proj)
-    return WrinklePath(points=P, faces=faces, controls=controls, graph_points=G, visited=visited)
+    return WrinklePath(
+        points=P, faces=faces, controls=controls, graph_points=G, visited=visited, projector=proj
+    )

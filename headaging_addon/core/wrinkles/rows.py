@@ -107,7 +107,7 @@ def densify(surface, path, spacing):
     X = P[seg] + frac[:, None] * (P[seg + 1] - P[seg])
     faces = np.where(frac < 0.5, F[seg], F[seg + 1])
     inner = frac > 0
-    X[inner], faces[inner] = _project(surface, X[inner], faces[inner])
+    X[inner], faces[inner] = _project(surface, X[inner], faces[inner], projector=path.projector)
     controls = np.concatenate([np.cumsum(k) - k, [int(k.sum())]])[path.controls]
     return _path.WrinklePath(
         points=np.concatenate([X, P[-1:]]),
@@ -115,6 +115,7 @@ def densify(surface, path, spacing):
         controls=controls,
         graph_points=path.graph_points,
         visited=path.visited,
+        projector=path.projector,
     )
 
 
