@@ -65,18 +65,35 @@ def wavy_grid(n):
 
 
 def best(fn, repeat=5):
-    """Best wall-clock time of ``repeat`` runs, the CPU time of that run, and that run's result.
+    """Best wall-clock time of ``repeat`` runs, the best CPU time of the runs, and the best-wall
+    run's result.
 
     The CPU time (``time.process_time``) is what an unloaded machine would show when other
-    processes share the cores (wall time then includes waiting for a core)."""
+    processes share the cores (wall time then includes waiting for a core); the best of the runs
+    is the least disturbed one (cache and memory contention still add to it on a busy machine)."""
     best_wall, best_cpu, out = np.inf, np.inf, None
     for _ in range(repeat):
         t, c = time.perf_counter(), time.process_time()
         result = fn()
         wall, cpu = time.perf_counter() - t, time.process_time() - c
+        best_cpu = min(best_cpu, cpu)
         if wall < best_wall:
-            best_wall, best_cpu, out = wall, cpu, result
+            best_wall, out = wall, result
     return (best_wall, best_cpu), out
+
+
+def interleaved(fns, repeat=7):
+    """:func:`best` of each of ``fns`` with their runs taken in turn (one of each, ``repeat`` times),
+    so that both methods meet the same load of a shared machine: a list of ``((wall, cpu), result)``."""
+    runs = [[] for _ in fns]
+    for _ in range(repeat):
+        for i, fn in enumerate(fns):
+            runs[i].append(best(fn, 1))
+    out = []
+    for r in runs:
+        wall, cpu = min(t[0][0] for t in r), min(t[0][1] for t in r)
+        out.append(((wall, cpu), min(r, key=lambda t: t[0][0])[1]))
+    return out
 
 
 def one_wrinkle(V, fv, fs, surf, spec, method="bisect"):
@@ -127,9 +144,14 @@ def measure(n_side):
     t_rtop = time.perf_counter() - t
     spec = WrinkleSpec(**SPEC)
     work = V.copy()
-    one_wrinkle(work, fv, fs, surf, spec)  # warm-up
-    t_one, aging = best(lambda: one_wrinkle(work, fv, fs, surf, spec))
-    t_al, aging_al = best(lambda: one_wrinkle(work, fv, fs, surf, spec, "aligned"))
+    for method in ("bisect", "aligned"):
+        one_wrinkle(work, fv, fs, surf, spec, method)  # warm-up
+    (t_one, aging), (t_al, aging_al) = interleaved(
+        [
+            lambda: one_wrinkle(work, fv, fs, surf, spec),
+            lambda: one_wrinkle(work, fv, fs, surf, spec, "aligned"),
+        ]
+    )
     t_base = whole_mesh_baseline(V, surf, spec)
     w = aging.wrinkles[0]
     return dict(
@@ -167,7 +189,8 @@ def main():
         print(
             f"      method='aligned' in the same run: {1e3 * r['aligned']:.1f} ms, CPU {1e3 * r['aligned_cpu']:.1f} ms, "
             f"{r['aligned_added']} added, against the bisection (default) {1e3 * r['one']:.1f} ms, {r['added']} added "
-            f"(aligned {r['one'] / r['aligned']:.2f}x as fast, {r['aligned_added'] / max(r['added'], 1):.2f}x the vertices)"
+            f"(aligned {r['one'] / r['aligned']:.2f}x as fast, CPU {r['one_cpu'] / r['aligned_cpu']:.2f}x; "
+            f"{r['aligned_added'] / max(r['added'], 1):.2f}x the vertices)"
         )
         print(
             f"      whole-mesh baseline {1e3 * r['baseline']:.1f} ms -> local is {r['baseline'] / r['one']:.1f}x faster"
@@ -199,9 +222,14 @@ def forehead():
     arcs = np.linspace(0.02, 0.98, 97) * line.length
     expected = spec.depth * E.taper_weight(arcs, line.length, spec.taper, spec.width)
     out = {}
-    for method in ("bisect", "aligned"):
-        work = m.V.copy()
-        t, aging = best(lambda: one_wrinkle(work, m.face_verts, m.face_starts, surf, spec, method))
+    work = m.V.copy()
+    timed = interleaved(
+        [
+            lambda method=method: one_wrinkle(work, m.face_verts, m.face_starts, surf, spec, method)
+            for method in ("bisect", "aligned")
+        ]
+    )
+    for method, (t, aging) in zip(("bisect", "aligned"), timed):
         plan = aging.plan
         V2 = refine.apply_positions(plan, m.V)
         fv2, fs2 = refine.apply_faces(plan, m.face_verts, m.face_starts)
@@ -217,7 +245,8 @@ def forehead():
     print(
         f"forehead line (hm08, width 0.03, depth 0.006): vertices added today {nb}, aligned {na} "
         f"({na / nb:.3f}x); plan {1e3 * tb[0]:.1f} / {1e3 * ta[0]:.1f} ms wall, "
-        f"CPU {1e3 * tb[1]:.1f} / {1e3 * ta[1]:.1f} ms ({tb[0] / ta[0]:.2f}x faster); worst groove bottom "
+        f"CPU {1e3 * tb[1]:.1f} / {1e3 * ta[1]:.1f} ms (aligned {tb[0] / ta[0]:.2f}x as fast, CPU "
+        f"{tb[1] / ta[1]:.2f}x); worst groove bottom "
         f"{bb:.3f} / {ba:.3f}, worst crest error {cb:.3f} / {ca:.3f} of depth; min angle {ab:.1f} / {aa:.2f} deg"
     )
 
