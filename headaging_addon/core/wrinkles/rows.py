@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import mesh as _mesh
 from .. import surface as _s
-from ..arrays import unique_inverse
+from ..arrays import ranges, unique_inverse
 from ..refine.cut import CutField, plan_cut_refinement
 from . import erosion as _e
 from . import path as _path
@@ -215,12 +215,12 @@ def along_cut_field(spec, line, rows, surface):
     if line.length - anchors[-1] < 0.5 * step and len(anchors) > 1:
         anchors.pop()
     anchors.append(line.length)
-    levels = [0.0]
-    for a, b in zip(anchors[:-1], anchors[1:]):
-        k = max(int(np.ceil((b - a) / step)), 1)
-        levels += (a + (b - a) * np.arange(1, k) / k).tolist()  # between corners only: edges are there
-    levels.append(line.length)
-    levels = np.asarray(levels)
+    a = np.asarray(anchors)
+    span = a[1:] - a[:-1]
+    k = np.maximum(np.ceil(span / step).astype(np.int64), 1)  # cuts per gap between anchors
+    j = ranges(np.ones(len(k), np.int64), k - 1).astype(np.float64)  # 1 .. k - 1 in each gap
+    inner = np.repeat(a[:-1], k - 1) + np.repeat(span, k - 1) * j / np.repeat(k, k - 1)
+    levels = np.concatenate([[0.0], inner, [line.length]])  # between corners only: edges are there
     gaps = np.diff(levels)
     near = np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps])
     return CutField(faces, field, levels, SNAP_ALONG * near, constrain=False, slide=0.25 * float(gaps.min()))
