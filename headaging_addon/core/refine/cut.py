@@ -207,17 +207,19 @@ class CutWork:
         falsi from the linear guess, ``ROOT_STEPS`` steps; the ends' values bracket the level)."""
         A = self.X(lo)
         D = self.X(hi) - A
+        follow = getattr(self._phi, "follow", None)  # a field may evaluate moving points faster
+        phi = follow() if follow is not None else self._phi
         a, b = np.zeros(len(lo)), np.ones(len(lo))
         fa, fb = plo - c, phi_ - c
         u = a - fa * (b - a) / (fb - fa)
         for _ in range(ROOT_STEPS):
-            f = np.asarray(self._phi(A + u[:, None] * D), np.float64) - c
+            f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
             left = np.sign(f) == np.sign(fa)
             # replace the end on the root's side; halve the value kept at the other (Illinois)
             a, fa, fb = np.where(left, u, a), np.where(left, f, fa), np.where(left, 0.5 * fb, fb)
             b, fb, fa = np.where(left, b, u), np.where(left, fb, f), np.where(left, fa, 0.5 * fa)
             u = np.clip(a - fa * (b - a) / np.where(fb != fa, fb - fa, 1.0), a, b)
-        f = np.asarray(self._phi(A + u[:, None] * D), np.float64) - c
+        f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
         return u, np.abs(f)
 
     def new_vertices(self, lo, hi, level, u_of, src, cwlo, cwhi):

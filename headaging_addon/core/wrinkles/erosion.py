@@ -158,17 +158,19 @@ class Polyline:
         keep = np.union1d(keep, [len(self.P) - 1])
         return self.P[keep], float(np.diff(self.cum[keep]).max(initial=0.0))
 
-    def closest(self, X):
+    def closest(self, X, near=None):
         """For points ``X`` (q, 3): ``(dist, foot (q, 3), arc (q,), tangent (q, 3))``.
 
         Candidates are the segments next to the 3 nearest polyline points; a segment can only
         hold the closest point if one of its ends is within ``d + seg/2`` so this is exact for
-        evenly sampled lines (the wrinkle lines are resampled evenly).
+        evenly sampled lines (the wrinkle lines are resampled evenly). ``near`` (q, 3): those 3
+        nearest points (ids, nearest first) when the caller knows them (:class:`NearestTracker`).
         """
         X = np.asarray(X, dtype=np.float64)
         q, m = len(X), len(self.P)
         k = min(3, m)
-        _, near = self.tree.query(X, k=k)
+        if near is None:
+            _, near = self.tree.query(X, k=k)
         near = np.asarray(near, dtype=np.int64).reshape(q, k)
         cand = np.clip(np.concatenate([near - 1, near], axis=1), 0, m - 2)  # (q, 2k) segment ids
         # coordinate by coordinate on (q, 2k) tables (np.take: cheaper than fancy indexing):
@@ -183,6 +185,10 @@ class Polyline:
         foot = np.take(self.P, s, axis=0) + ub[:, None] * np.take(self.seg, s, axis=0)
         tangent = np.take(self._tangent, s, axis=0)
         return np.sqrt(np.take(d2, flat)), foot, np.take(self.cum, s) + ub * np.take(self.seglen, s), tangent
+
+    def tracker(self):
+        """A :class:`NearestTracker` of this line (for points that move a little between calls)."""
+        return NearestTracker(self)
 
     def closest_of(self, V, verts):
         """:meth:`closest` of the mesh vertices ``verts`` (sorted ids, positions ``V``), remembered:
@@ -213,6 +219,42 @@ class Polyline:
         order = np.argsort(allv, kind="stable")
         self._known = (V, allv[order], tuple(np.concatenate([r, w])[order] for r, w in zip(res, new)))
         return tuple(out)
+
+
+class NearestTracker:
+    """The 3 nearest points of a :class:`Polyline` for the same rows of points called again after a
+    small move (a root search along fixed sides): ``tracker(X (q, 3)) -> near (q, 3)``, what
+    ``line.tree.query(X, k=3)`` gives, without the query where it cannot have changed.
+
+    A row's last query also gave its 4th nearest point; while the row has moved by ``delta`` from
+    where it was queried, every distance changed by at most ``delta``, so the 3 nearest (and their
+    order) stay while each gap between the 4 distances exceeds ``2 delta`` (with a margin for
+    rounding). A row with a tie among them, or another number of rows, is queried again."""
+
+    def __init__(self, line):
+        self.line = line
+        self.X0 = self.near = self.room = None
+
+    def __call__(self, X):
+        tree = self.line.tree
+        if len(self.line.P) < 4:
+            return np.asarray(tree.query(X, k=min(3, len(self.line.P)))[1], np.int64).reshape(len(X), -1)
+        if self.X0 is None or len(self.X0) != len(X):
+            self.X0, self.near, self.room = X.copy(), np.zeros((len(X), 3), np.int64), np.full(len(X), -1.0)
+            again = np.arange(len(X))
+        else:
+            d = X - self.X0
+            again = np.flatnonzero(~(self.room > 2.0 * np.sqrt(np.einsum("ij,ij->i", d, d))))
+        if len(again):
+            dist, near = tree.query(X[again], k=4)
+            gaps = np.diff(dist, axis=1)
+            room = gaps.min(axis=1) - 1e-9 * dist[:, 3]
+            tie = np.flatnonzero(~(room > 0))
+            near = np.asarray(near[:, :3], np.int64)
+            if len(tie):  # the order of equal distances: as a query of 3 gives it
+                near[tie] = tree.query(X[again[tie]], k=3)[1]
+            self.X0[again], self.near[again], self.room[again] = X[again], near, room
+        return self.near.copy()
 
 
 def band(surface, line, seed_faces, reach):

@@ -157,9 +157,16 @@ class LineField:
         self._last = (np.array(X, dtype=np.float64), out.copy())
         return out
 
-    def _values(self, X):
+    def follow(self):
+        """The field for the same rows of points called again after small moves (the root search
+        of :class:`..refine.cut.CutWork`): the same values, with the line's nearest points tracked
+        (:class:`.erosion.NearestTracker`) instead of searched for on every call."""
+        track = self.line.tracker()
+        return lambda X: self._values(X, track(X))
+
+    def _values(self, X, near=None):
         line = self.line
-        d, foot, arc, tangent = line.closest(X)
+        d, foot, arc, tangent = line.closest(X, near)
         seg = np.clip(np.searchsorted(line.cum, arc, side="right") - 1, 0, len(line.seglen) - 1)
         N = self.seg_normal[seg]
         off = X - foot
