@@ -340,11 +340,11 @@ def assemble_cut(work, n, fv, fs, fingerprint, smooth, plan_cls):
     W_flat = vertex_weights(shim, n, fv, fs)
     W = refine_smooth.smooth_weights(shim, n, fv, fs, shim.faces) if smooth else W_flat
     cw = tcw.reshape(-1, 4)
-    used = cw != 0
+    used = np.flatnonzero(cw != 0)  # row-major: rows in order, slots ascending
     indptr = np.zeros(len(cw) + 1, np.int64)
-    np.cumsum(used.sum(axis=1), out=indptr[1:])
-    corner = (np.repeat(fs[source], 3)[:, None] + np.arange(4))[used]
-    corner_w = csr_matrix(cw[used], corner, indptr, (len(cw), len(fv)))
+    np.cumsum(np.bincount(used >> 2, minlength=len(cw)), out=indptr[1:])
+    corner = np.repeat(fs[source], 3)[used >> 2] + (used & 3)  # entry (row r, slot s) at 4 r + s
+    corner_w = csr_matrix(cw.reshape(-1)[used], corner, indptr, (len(cw), len(fv)))
     Pt = np.ascontiguousarray(work.X(tri.reshape(-1)).reshape(-1, 3, 3).transpose(2, 1, 0))
     angles = np.degrees(corner_angles(Pt).min(axis=1))
     worst = int(np.argmin(angles))

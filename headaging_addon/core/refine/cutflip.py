@@ -18,7 +18,7 @@ from itertools import chain
 
 import numpy as np
 
-from ..arrays import sorted_places
+from ..arrays import sorted_places, unique_inverse
 from .faces import corner_angles
 
 MAX_ROUNDS = 6
@@ -57,7 +57,7 @@ def improve_angles(work):
     tris = np.flatnonzero(work.alive & (work.tinit >= 0))
     if len(tris) < 2:
         return
-    verts, inv = np.unique(work.tv[tris], return_inverse=True)
+    verts, inv = unique_inverse(work.tv[tris].reshape(-1))
     X = work.X(verts)
     L = _labels(work, verts)
     tv = inv.reshape(-1, 3)  # local vertex ids
