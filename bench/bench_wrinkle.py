@@ -28,6 +28,20 @@ before the exact one in the path, lookup tables instead of sorts and searches in
 brought it to 22.5-23.5 ms wall on a quiet machine (path 6, band 2.5, refine 8, factors 2.4, fold
 check 1.9 ms), 1M / 50k ratio 0.96-1.01, whole-mesh baseline 47x slower. The per-call numpy
 overhead now sets most of what is left: a tiny band still costs about 3 ms of refinement.
+
+The line-aligned cut (``method="aligned"``, issue 14) is measured beside the bisection, the two
+methods' runs taken in turn (7 each, best CPU). At the start of its speed work, on the busy machine:
+50k 146-150 ms CPU against the bisection's 32-34 (4.4-4.6x), 1M 142 against 33; the forehead line
+73 against 65 (the bisection adds 23644 vertices there, the cut 1442). After it (byte-identical
+plans: flip rounds that only look at the pairs next to the last round's flips and keep the
+triangles' angles, the line field's values kept for the band's vertices, each distinct fan
+triangle measured once, the line's nearest points tracked through the root search, the densified
+line reusing the smoothing's projection tables, fewer numpy calls in the cut across the line and
+the corner weights): 50k 127-128 ms against 32 (3.9-4.0x), 1M 125 against 32 (3.8x), forehead 64
+against 67 (the cut now the faster); the 10 wrinkles of the Apply Aging head (68k vertices, core
+plan only) 460 against 253 ms (base 559). What is left is mostly in the polygon cut itself
+(working arrays 48 corners wide where 3-5 are used, the slabs compacted by argsorts), the
+transition ring and the two fields' root searches (7 evaluations of the line field per crossing).
 """
 
 from __future__ import annotations
