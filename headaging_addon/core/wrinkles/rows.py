@@ -29,6 +29,7 @@ import numpy as np
 
 from .. import mesh as _mesh
 from .. import surface as _s
+from ..arrays import ranges, unique_inverse
 from ..refine.cut import CutField, plan_cut_refinement
 from . import erosion as _e
 from . import path as _path
@@ -106,7 +107,7 @@ def densify(surface, path, spacing):
     X = P[seg] + frac[:, None] * (P[seg + 1] - P[seg])
     faces = np.where(frac < 0.5, F[seg], F[seg + 1])
     inner = frac > 0
-    X[inner], faces[inner] = _project(surface, X[inner], faces[inner])
+    X[inner], faces[inner] = _project(surface, X[inner], faces[inner], projector=path.projector)
     controls = np.concatenate([np.cumsum(k) - k, [int(k.sum())]])[path.controls]
     return _path.WrinklePath(
         points=np.concatenate([X, P[-1:]]),
@@ -114,6 +115,7 @@ def densify(surface, path, spacing):
         controls=controls,
         graph_points=path.graph_points,
         visited=path.visited,
+        projector=path.projector,
     )
 
 
@@ -142,10 +144,29 @@ class LineField:
         fs = np.r_[0, np.cumsum(np.bincount(owner, minlength=len(uniq)))]
         N = _mesh.face_normals(surface.V, fv, fs)
         self.seg_normal = N[inv][: len(line.seglen)]  # each segment: the normal at its first sample
+        self._last = (np.zeros((0, 3)), np.zeros(0))
 
     def __call__(self, X):
+        """The field at ``X`` (k, 3); the values of the last call are kept, and a call with the same
+        positions again (the band's vertices: once to choose the faces across the line, once to cut
+        them) returns a copy of them."""
+        last_X, last = self._last
+        if X.shape == last_X.shape and np.array_equal(X, last_X):
+            return last.copy()
+        out = self._values(X)
+        self._last = (np.array(X, dtype=np.float64), out.copy())
+        return out
+
+    def follow(self):
+        """The field for the same rows of points called again after small moves (the root search
+        of :class:`..refine.cut.CutWork`): the same values, with the line's nearest points tracked
+        (:class:`.erosion.NearestTracker`) instead of searched for on every call."""
+        track = self.line.tracker()
+        return lambda X: self._values(X, track(X))
+
+    def _values(self, X, near=None):
         line = self.line
-        d, foot, arc, tangent = line.closest(X)
+        d, foot, arc, tangent = line.closest(X, near)
         seg = np.clip(np.searchsorted(line.cum, arc, side="right") - 1, 0, len(line.seglen) - 1)
         N = self.seg_normal[seg]
         off = X - foot
@@ -190,7 +211,8 @@ def along_cut_field(spec, line, rows, surface):
     step = min(ALONG_ASPECT * gap, TAPER_STEP * tau)
     field = ArcField(line)
     owner, corners = _s.face_corners(surface, rows.faces)
-    inside = np.abs(rows.phi(surface.V[corners])) < spec.width
+    ids, inv = unique_inverse(corners)  # (each vertex once)
+    inside = (np.abs(rows.phi(surface.V[ids])) < spec.width)[inv]
     faces = rows.faces[np.bincount(owner, weights=inside, minlength=len(rows.faces)) > 0]
     arcs = np.sort(field(surface.V[np.unique(_s.face_corners(surface, faces)[1])]))
     anchors = [0.0]
@@ -200,12 +222,12 @@ def along_cut_field(spec, line, rows, surface):
     if line.length - anchors[-1] < 0.5 * step and len(anchors) > 1:
         anchors.pop()
     anchors.append(line.length)
-    levels = [0.0]
-    for a, b in zip(anchors[:-1], anchors[1:]):
-        k = max(int(np.ceil((b - a) / step)), 1)
-        levels += (a + (b - a) * np.arange(1, k) / k).tolist()  # between corners only: edges are there
-    levels.append(line.length)
-    levels = np.asarray(levels)
+    a = np.asarray(anchors)
+    span = a[1:] - a[:-1]
+    k = np.maximum(np.ceil(span / step).astype(np.int64), 1)  # cuts per gap between anchors
+    j = ranges(np.ones(len(k), np.int64), k - 1).astype(np.float64)  # 1 .. k - 1 in each gap
+    inner = np.repeat(a[:-1], k - 1) + np.repeat(span, k - 1) * j / np.repeat(k, k - 1)
+    levels = np.concatenate([[0.0], inner, [line.length]])  # between corners only: edges are there
     gaps = np.diff(levels)
     near = np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps])
     return CutField(faces, field, levels, SNAP_ALONG * near, constrain=False, slide=0.25 * float(gaps.min()))
