@@ -22,7 +22,7 @@ from ..core.jsonfile import read_json  # noqa: F401 (bake and transfer read thei
 NAME = "wrinkle"
 #: core.wrinkles.plan METHODS and DEFAULT_METHOD (not imported: --help stays light; a test checks they agree)
 METHODS = ("aligned", "bisect")
-DEFAULT_METHOD = "bisect"
+DEFAULT_METHOD = "aligned"
 HELP = "add erosion wrinkles from a JSON spec to a head and save the aged head"
 
 

@@ -81,7 +81,7 @@ def test_maps_give_the_refined_vertices_their_displacement_and_normals(fresh_ble
     )
     depth = max(w.depth for w in lines)
     where = (erosion > 0) | (sampled > 0)
-    assert where.sum() > 3000
+    assert where.sum() > 1000
     err = np.abs(sampled[where] - erosion[where]) / depth
     assert np.median(err) < 0.02
     assert np.percentile(err, 90) < 0.10
@@ -110,7 +110,7 @@ def test_maps_give_the_refined_vertices_their_displacement_and_normals(fresh_ble
         return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
     tilt, miss = angle(N0[moved], N1[moved]), angle(decoded[moved], N1[moved])
-    assert moved.sum() > 10000 and np.median(tilt) > 5.0  # the wrinkles do turn the normals
+    assert moved.sum() > 2000 and np.median(tilt) > 5.0  # the wrinkles do turn the normals
     assert np.median(miss) < 0.15 * np.median(tilt)
     assert np.percentile(miss, 90) < 0.5 * np.percentile(tilt, 90)
 

@@ -76,7 +76,7 @@ def dressed(fresh_blend):
     obj.vertex_groups.new(name="upper").add(upper.tolist(), 1.0, "REPLACE")
     spec = WrinkleSpec(name="f", points=None, vertices=FOREHEAD, depth=0.0005, width=0.004, taper=0.01)
     plan = plan_wrinkle_aging(V, fv, fs, [spec]).plan
-    assert plan.n_new_verts > 1000
+    assert plan.n_new_verts > 500
     return obj, plan
 
 

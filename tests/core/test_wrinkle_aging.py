@@ -68,10 +68,12 @@ def test_crease_rises_by_depth_beside_a_line_that_stays(base):
     height = snap_points(flat, aged)[2]  # distance of every aged vertex from the unaged surface
     line = Polyline(wrinkle_path(surf, points=FOREHEAD).points)
     near, d = middle_section(aging, V2, line)
-    assert near.sum() > 50
+    assert near.sum() > 15
     crest = height[near].max()
     assert abs(crest - DEPTH) <= 0.1 * DEPTH
-    on_line = near & (d < 0.05 * WIDTH)
+    # the vertices on the line (within 3 % of the width, along its middle half) stay down
+    _, _, arc, _ = line.closest(V2)
+    on_line = (d < 0.03 * WIDTH) & (np.abs(arc - line.length / 2) < line.length / 4)
     assert on_line.sum() >= 3
     assert height[on_line].max() <= 0.1 * DEPTH
     # both sides rise (a groove between two shoulders, not a step)
@@ -318,14 +320,19 @@ def test_progress_is_reported(base):
     assert fractions == sorted(fractions) and fractions[-1] == 1.0 and len(seen) >= 3
 
 
-def test_crossing_wrinkles_combine_by_the_larger_displacement_everywhere(base):
-    """Refined and crossing: every refined vertex gets the larger of the two single erosions."""
+@pytest.mark.parametrize("method", ["aligned", "bisect"])
+def test_crossing_wrinkles_combine_by_the_larger_displacement_everywhere(base, method):
+    """Refined and crossing: every refined vertex gets the larger of the two single erosions (at the
+    positions the erosion is evaluated at: flat ones for the aligned cut, so placed flat here)."""
     from headaging_addon.core.wrinkles.erosion import wrinkle_erosion
 
     m, surf, _ = base
     frown = spec(name="frown", points=[[-0.05, 7.75, 1.46], [0.05, 8.1, 1.33]], depth=1.5 * DEPTH)
     specs = [spec(), frown]
-    a = plan_wrinkle_aging(m.V, m.face_verts, m.face_starts, specs, surface=surf)
+    smooth = method == "bisect"
+    a = plan_wrinkle_aging(
+        m.V, m.face_verts, m.face_starts, specs, surface=surf, method=method, smooth=smooth
+    )
     V2 = refine.apply_positions(a.plan, m.V)
     N2 = displacement_normals(a.plan, vertex_normals(m.V, m.face_verts, m.face_starts))
     single = [
@@ -340,7 +347,15 @@ def test_crossing_wrinkles_combine_by_the_larger_displacement_everywhere(base):
         for s in specs
     ]
     expect = np.maximum(*single)
-    assert np.abs(a.erosion - expect).max() <= 1e-9 * DEPTH
+    miss = np.abs(a.erosion - expect)
+    if method == "bisect":
+        assert miss.max() <= 1e-9 * DEPTH
+    else:  # a vertex on a row has the row's distance (where the cut's root or snap put it)
+        moved = (a.erosion > 0) | (expect > 0)
+        assert moved.sum() > 300
+        assert np.median(miss[moved]) <= 1e-3 * DEPTH
+        assert np.percentile(miss[moved], 90) <= 0.02 * DEPTH
+        assert miss.max() <= 0.08 * 1.5 * DEPTH
     assert a.erosion.max() <= 1.5 * DEPTH * (1 + 1e-12)
     assert sum(w["vertices_added"] for w in a.wrinkles) == a.plan.n_new_verts
 

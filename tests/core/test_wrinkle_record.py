@@ -16,13 +16,15 @@ FOREHEAD = [[-0.423, 7.94, 1.263], [0.0, 8.0, 1.395], [0.423, 7.94, 1.263]]
 _CACHE = {}
 
 
-@pytest.fixture
-def aging(hm08_dir):
-    if "aging" not in _CACHE:
+@pytest.fixture(params=["aligned", "bisect"])
+def aging(hm08_dir, request):
+    if request.param not in _CACHE:
         m = read_obj(hm08_dir / "head_skin.obj")
         spec = WrinkleSpec(name="forehead", points=FOREHEAD, depth=0.006, width=0.08, taper=0.15)
-        _CACHE["aging"] = plan_wrinkle_aging(m.V, m.face_verts, m.face_starts, [spec])
-    return _CACHE["aging"]
+        _CACHE[request.param] = plan_wrinkle_aging(
+            m.V, m.face_verts, m.face_starts, [spec], method=request.param
+        )
+    return _CACHE[request.param]
 
 
 def _old_style_text(record):
@@ -51,7 +53,11 @@ def test_packed_record_round_trips_to_the_core_dict(aging):
 def test_text_is_compact_and_exact(aging):
     record = aging.to_dict()
     text = rec.encode_record(record)
-    assert '"<f2"' in text or '"<f4"' in text  # dyadic refinement weights: float16/32 hold them exactly
+    weights = aging.plan.vert_weights.data
+    if np.array_equal(weights.astype(np.float32), weights):  # bisection's dyadic weights: held exactly
+        assert '"<f2"' in text or '"<f4"' in text
+    else:  # the aligned cut's roots need every bit
+        assert '"<f8"' in text
     assert '"codec":"zlib"' in text and len(text) < 0.5 * len(_old_style_text(record))
     arrays = rec.decode_record(text, arrays=True)
     assert isinstance(arrays["plan"]["face_verts"], np.ndarray)

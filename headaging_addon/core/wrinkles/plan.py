@@ -6,11 +6,11 @@
 2. its band (:func:`.erosion.band`, reach ``1.1 * width`` + the longest edge of the faces the
    line crosses) and a local check of the faces there (only triangles and quads, no face
    of zero area, no edge shared by more than two faces or twice in one direction);
-3. then, for all wrinkles at once, one local, replayable refinement plan. With
-   ``method="aligned"`` (:mod:`.rows`, :mod:`..refine.cut`) the band's faces are cut along each
+3. then, for all wrinkles at once, one local, replayable refinement plan. By default
+   (``method="aligned"``, :mod:`.rows`, :mod:`..refine.cut`) the band's faces are cut along each
    wrinkle's rows (the line itself, the crests and the few others its profile needs) and across
    the line; the line is first densified onto the surface (:func:`.rows.densify`, 4 samples per
-   width), so that the groove bottom lies on mesh edges. By default (``method="bisect"``): a
+   width), so that the groove bottom lies on mesh edges. With ``method="bisect"``: a
    per-vertex target edge length on the band vertices and longest-edge bisection (:func:`..refine.plan.plan_refinement`, by default with
    smooth placement of the new vertices). Where the profile is steep (surface distance up to
    ``groove * width`` plus the local edge length ``h``, so that the corners of every face the
@@ -83,7 +83,7 @@ RECORD_FORMAT = "headaging.wrinkle_aging"
 RECORD_VERSION = 1
 MAX_TILT_DEG = 80.0
 METHODS = ("aligned", "bisect")
-DEFAULT_METHOD = "bisect"
+DEFAULT_METHOD = "aligned"
 
 
 class FoldOverError(WrinkleError):
