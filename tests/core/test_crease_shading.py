@@ -133,12 +133,7 @@ def test_the_measure_falls_as_bisection_refines(measured):
     assert fine["groove"] < coarse["groove"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core/wrinkles/rows.py cuts the crest's outer slope as one strip 0.59 widths wide "
-    "(rows 0.28 and 0.868): smooth shading interpolates across it, 17.2 degrees off (p95) against "
-    "bisection's 8.3; a row mirrored beyond the crest and strips of at most 0.2 widths give 5.8",
-)
 def test_aligned_crease_shades_its_outer_slope_as_well_as_bisection(measured):
-    # measured (p95, degrees): aligned 17.2 (1,442 vertices added), bisect 8.3 (23,644)
+    # measured (p95, degrees): aligned 5.8 (2,011 vertices added; 17.2 with one strip beyond the crest,
+    # 1,442 vertices), bisect 8.3 (23,644)
     assert measured["aligned"][0]["outer slope"] <= measured["bisect"][0]["outer slope"] + 0.5

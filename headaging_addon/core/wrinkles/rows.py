@@ -7,8 +7,13 @@ each side, and as few others as the profile's shape asks for. Between two rows t
 profile linearly interpolated, so the rows are chosen on the profile alone (:func:`profile_rows`):
 from the line outwards, each next row is the farthest one with the straight line between the two
 within ``ROW_TOLERANCE / resolution^2`` (fraction of the depth) of the profile, with rows at the
-crest and at the band's edge (``t = 1``) always. For the default crease (groove 0.3) that is the
-line, 0.055, 0.22, the crest at 0.28, 0.8675 and 1 on each side: 11 rows.
+crest and at the band's edge (``t = 1``) always. Beyond the crest the rows are also there for
+the shading: smooth shading interpolates vertex normals across each strip between two rows, so
+one more row mirrors the one before the crest (the crest's normal then averages two equal strips)
+and no strip further out is wider than ``MAX_ROW_GAP`` (tests/core/test_crease_shading.py: the
+outer slope's shading error, p95, 17.2 degrees with the one strip from the crest to 0.8675, 5.8
+with these rows, bisection 8.3). For the default crease (groove 0.3) that is the line, 0.055,
+0.22, the crest at 0.28, 0.34, 0.515, 0.6925, 0.8675 and 1 on each side: 17 rows.
 
 The field is the signed distance across the line (object units, > 0 on the left as seen from
 outside looking along the line): the straight distance to the polyline, beyond its ends the
@@ -41,6 +46,10 @@ SNAP_GAP = 0.25
 LINE_SAMPLES = 4.0
 TAPER_STEP = 0.2
 ALONG_ASPECT = 6.0
+#: beyond the crest no strip between two rows is wider than this (widths): smooth shading
+#: interpolates vertex normals across a strip, so a wide one shades the slope wrong
+#: (tests/core/test_crease_shading.py)
+MAX_ROW_GAP = 0.2
 SNAP_ALONG = 0.3
 
 
@@ -61,6 +70,7 @@ def profile_rows(profile="crease", groove=0.3, carve=0.0, resolution=1.0):
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if len(_greedy(t, f, a, end, mid)) <= count else (mid, hi)
         rows += _greedy(t, f, a, end, hi)
+    rows = _flank_crest(t, rows, rows.index(crest), MAX_ROW_GAP)
     tr = t[np.asarray(rows)]
     gaps = np.diff(tr)
     near = np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps])  # gap to the nearer neighbour row
@@ -69,6 +79,19 @@ def profile_rows(profile="crease", groove=0.3, carve=0.0, resolution=1.0):
     critical[rows.index(crest)] = True
     snap = np.where(critical, np.minimum(SNAP_CRITICAL, SNAP_GAP * near), SNAP_GAP * near)
     return tr[1:], snap[1:], critical[1:], float(snap[0])
+
+
+def _flank_crest(t, rows, c, gap):
+    """``rows`` (sample indices into ``t``, the crest at place ``c``) with a row beyond the crest as
+    far from it as the row before it (so the crest's vertex normal sees two equal strips, a central
+    difference), and every gap beyond that row wider than ``gap`` split evenly."""
+    mirror = 2 * rows[c] - rows[c - 1]
+    out = rows[: c + 1] + ([mirror] if mirror < rows[c + 1] else [])
+    for b in rows[c + 1 :]:
+        a = out[-1]
+        k = int(np.ceil((t[b] - t[a]) / gap - 1e-9))
+        out += [int(round(a + (b - a) * j / k)) for j in range(1, k)] + [b]
+    return out
 
 
 def _greedy(t, f, a, end, tol):
@@ -322,8 +345,21 @@ def aligned_plan(surface, lines, smooth, topology):
     )
     flat = dataclasses.replace(plan, vert_weights=W_flat)
     none = (np.zeros(0, np.int64), np.zeros(0))
-    on_row = [snapped.get(2 * int(group[i]), none) for i in range(len(lines))]
+    on_row = [_critical_only(snapped.get(2 * int(group[i]), none), lines[i][0]) for i in range(len(lines))]
     return plan, flat, on_row, cut_defect(plan)
+
+
+def _critical_only(taken, spec):
+    """Of the vertices taken onto rows ``(ids, levels)``, those on the line or a crest: elsewhere
+    the erosion at the vertex's own distance is nearer the profile than the row's level."""
+    ids, levels = taken
+    t, _, critical, _ = profile_rows(
+        spec.profile, float(spec.groove), float(spec.carve), float(spec.resolution)
+    )
+    keep = np.isclose(levels, 0.0) | np.isin(
+        np.round(np.abs(levels) / spec.width, 9), np.round(t[critical], 9)
+    )
+    return ids[keep], levels[keep]
 
 
 def _same_lines(lines):
