@@ -3,8 +3,9 @@
     .venv/bin/python tools/make_fit_test_heads.py template   # headaging_addon/core/fit/hm08_template.npz
     .venv/bin/python tools/make_fit_test_heads.py heads [NAME ...]  # tests/data/fit_head_*.npz
     .venv/bin/python tools/make_fit_test_heads.py masks      # headaging_addon/core/fit/hm08_masks.npz
+    .venv/bin/python tools/make_fit_test_heads.py prior      # headaging_addon/core/fit/hm08_prior.npz
 
-Both read ``$HEADAGING_SHARED/assets/hm08`` (default ``../shared``).
+All read ``$HEADAGING_SHARED/assets/hm08`` (default ``../shared``); *prior* also ``assets/mpfb2``.
 
 *template*: the hm08 ``head_skin.obj`` (decimetres, +Y up, +Z forward, 4280 vertices, 4256
 quads) as float32 positions and int16 quads, plus a data weight per vertex: the fraction of 16
@@ -17,6 +18,14 @@ small, since scans have eyeballs and closed lips there instead.
 2048 greyscale, MPFB2's, CC0) sampled at every hm08 vertex: bilinearly at each of its UV
 corners (``head_skin.obj``'s UV map), averaged over them (a vertex on a seam has several), as
 uint8 (255 = inside) in ``masks`` (4280, 4) with their ``names``. Reads the JPEGs with Blender.
+
+*prior*: the six ethnic macro shape keys of MPFB2's default human (``mpfb_default_human.blend``,
+CC0: ``$md-$as-$fe-$yn`` ... ``$md-$af-$ma-$yn``, ethnicity x gender at young age; metres, +Z
+up, 19158 vertices), each restricted to the hm08 head (``head_skin_vertex_indices.npy``) and
+turned into the template's frame (decimetres, +Y up, +Z forward). Each key's own similarity to
+Basis on the head (Umeyama) is taken off first, so a mode is a change of shape only:
+``modes[k] = sim_k(key_k) - Basis`` (6, 4280, 3) float32, with their ``names``. Reads the .blend
+with Blender.
 
 *heads*: hm08 derived heads (another shape than the template) given another topology by
 Blender: one simple subdivision, triangulation and a collapse decimation to the ratio given
@@ -183,6 +192,35 @@ def make_masks(out=REPO / "headaging_addon" / "core" / "fit" / "hm08_masks.npz")
     print(f"wrote {out}: vertices inside (> 0.5): {inside}")
 
 
+PRIOR_KEYS = tuple(f"$md-${e}-${g}-$yn" for e in ("as", "ca", "af") for g in ("fe", "ma"))
+
+
+def make_prior(out=REPO / "headaging_addon" / "core" / "fit" / "hm08_prior.npz"):
+    import bpy
+
+    from headaging_addon.core.fit.align import umeyama
+
+    bpy.ops.wm.open_mainfile(filepath=str(SHARED.parent / "mpfb2" / "mpfb_default_human.blend"))
+    me = bpy.data.objects["Human"].data
+    head = np.load(SHARED / "head_skin_vertex_indices.npy")
+
+    def key(name):
+        a = np.empty(3 * len(me.vertices))
+        me.shape_keys.key_blocks[name].data.foreach_get("co", a)
+        X = a.reshape(-1, 3)[head]
+        return 10.0 * np.stack([X[:, 0], X[:, 2], -X[:, 1]], axis=1)  # m, +Z up -> dm, +Y up
+
+    basis = key("Basis")
+    modes = []
+    for name in PRIOR_KEYS:
+        K = key(name)
+        modes.append(umeyama(K, basis).apply(K) - basis)
+        rms = 100.0 * np.sqrt(np.mean(np.sum(modes[-1] ** 2, axis=1)))
+        print(f"  {name}: rms {rms:.2f} mm on the head after its similarity")
+    np.savez_compressed(out, modes=np.array(modes, np.float32), names=np.array(PRIOR_KEYS))
+    print(f"wrote {out}: {len(modes)} modes")
+
+
 def make_heads(out_dir=REPO / "tests" / "data", names=None):
     """Write ``fit_head_<name>.npz`` for the heads ``names`` (default: all of :data:`HEADS`)."""
     from headaging_addon.core import landmarks as lm
@@ -223,5 +261,7 @@ if __name__ == "__main__":
         make_heads(names=sys.argv[2:] or None)
     elif what == "masks":
         make_masks()
+    elif what == "prior":
+        make_prior()
     else:
-        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks")
+        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior")

@@ -22,6 +22,7 @@ stiffness stage (a landmark still travelling at the lowest stiffness is less cer
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -30,6 +31,7 @@ import numpy as np
 from ..errors import HeadagingError
 from . import align as _align
 from . import nicp as _nicp
+from . import prior as _prior
 from .target import prepare_target
 from .template import MM_PER_UNIT, load_template
 
@@ -88,7 +90,9 @@ def _seed_vertices(template, seeds_tf):
     return {template.landmarks[k]: p for k, p in seeds_tf.items()}
 
 
-def fit_landmarks(V, face_verts, face_starts, seeds=None, what="the mesh", schedule=None, reuse=True):
+def fit_landmarks(
+    V, face_verts, face_starts, seeds=None, what="the mesh", schedule=None, reuse=True, prior=True
+):
     """Find the 38 hm08 landmarks on a head mesh (any topology, pose, unit).
 
     ``V`` (n, 3) object-space positions; faces as in :mod:`headaging_addon.core.mesh`;
@@ -115,6 +119,13 @@ def fit_landmarks(V, face_verts, face_starts, seeds=None, what="the mesh", sched
             f"within {MAX_RIGID_MM:g} mm); if it is a head, give --seed points (prn, en_l, en_r, ch_l, ch_r)",
             report,
         )
+    if prior is True:
+        prior = _prior.load_prior()
+    if prior:
+        shaped = _prior.fit_prior(template, target, sim, prior, seeds=_seed_vertices(template, seeds))
+        sim = shaped.similarity
+        template = dataclasses.replace(template, V=shaped.V)
+        report["prior"] = {"coefficients": shaped.coefficients, "iterations": shaped.iterations}
     local = target.transformed(1.0 / sim.scale, sim.R.T, -sim.R.T @ sim.t / sim.scale)
     seeds_tf = {k: sim.inverse_apply(p) for k, p in seeds.items()}
     res = _nicp.register(
