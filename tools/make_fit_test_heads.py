@@ -56,6 +56,8 @@ HEADS = {
     "asian_male": ("asian_male_young", 0.40, (3.0, 5.0, 3.0), (0.0, 0.05, 1.3)),
     # added after the fit was developed on the three above: a check against tuning to them
     "male_young": ("caucasian_male_young", 0.35, (5.0, 3.0, -4.0), (-0.02, -0.04, 1.2)),
+    # added with the shape prior, never used to develop it: old (no old mode in the prior)
+    "female_old": ("caucasian_female_old", 0.27, (-3.0, -4.0, 5.0), (0.01, 0.03, 1.0)),
 }
 
 

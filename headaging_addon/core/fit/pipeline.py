@@ -44,6 +44,9 @@ NOT_A_HEAD_COVERAGE = 0.3
 MAX_RESIDUAL_MM = 3.0
 NEIGHBOURHOOD_MM = 10.0
 MAX_LAST_STEP_MM = 0.5
+#: the NICP's pull along the surface with the prior (0: the prior's shape decides where a vertex
+#: sits along smooth skin; the data term only closes the gap across it); 1 without it
+PRIOR_KAPPA = 0.0
 COMMON_UNITS = {1.0: "m", 0.1: "dm", 0.01: "cm", 0.001: "mm", 0.0254: "in"}
 
 
@@ -134,6 +137,7 @@ def fit_landmarks(
         seeds=_seed_vertices(template, seeds_tf),
         schedule=schedule or _nicp.SCHEDULE,
         reuse=reuse,
+        kappa=PRIOR_KAPPA if prior else 1.0,
     )
     report["nonrigid"] = {"stages": res.stages, "converged": bool(res.converged)}
     face = template.face_region & (template.weights > 0)

@@ -86,27 +86,27 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
     normals0 = _vertex_normals(template)[rows]
     c = np.zeros(len(prior.names))
     score, its = np.inf, 0
+    cos_max = np.cos(np.radians(60.0))
     for its in range(1, iterations + 1):
         X = X0 + np.einsum("k,kpj->pj", c, D)
-        Y = sim.apply(X)
-        dist, j = points.tree.query(Y[: len(pick)])
+        Y = sim.apply(X[: len(pick)])
+        _, j = points.tree.query(Y)
         Q, n = points.V[j], points.normals[j]
-        Q = Y[: len(pick)] - np.einsum("ij,ij->i", Y[: len(pick)] - Q, n)[:, None] * n
-        dist = np.linalg.norm(Y[: len(pick)] - Q, axis=1)
-        # normals of the shaped template are close to the bare one's (the modes are smooth, a few mm)
-        agree = np.einsum("ij,ij->i", normals0[: len(pick)] @ sim.R.T, n) > np.cos(np.radians(60.0))
-        keep = agree & (dist <= np.quantile(dist[agree], 0.8)) if agree.any() else dist >= 0
+        Q = Y - np.einsum("ij,ij->i", Y - Q, n)[:, None] * n  # onto the tangent plane
+        dist = np.linalg.norm(Y - Q, axis=1)
+        # the modes are smooth (a few mm): the bare template's normals stand for the shaped one's
+        agree = np.einsum("ij,ij->i", normals0[: len(pick)] @ sim.R.T, n) > cos_max
+        keep = agree & (dist <= np.quantile(dist[agree], 0.8)) if agree.any() else ~agree
         score = float(dist[keep].mean() / sim.scale)
-        w = np.concatenate([np.ones(int(keep.sum())), np.full(len(seed_idx), 0.2 * keep.sum() / max(len(seed_idx), 1))])
-        Xs = np.vstack([X[: len(pick)][keep], X[len(pick) :]])
+        used = np.concatenate([np.flatnonzero(keep), len(pick) + np.arange(len(seed_idx))])
+        w = np.ones(len(used))
+        w[keep.sum() :] = 0.2 * keep.sum() / max(len(seed_idx), 1)  # as the alignment weighs seeds
         Qs = np.vstack([Q[keep], seed_pos])
-        sim = _align.umeyama(Xs, Qs, w)
-        # shape step in the template frame: point to plane for the skin, point to point for seeds
-        U = sim.inverse_apply(Qs)
-        nt = np.vstack([n[keep] @ sim.R, np.zeros((len(seed_idx), 3))])
-        c = _solve_weights(X0[np.concatenate([np.flatnonzero(keep), len(pick) + np.arange(len(seed_idx))])],
-                           D[:, np.concatenate([np.flatnonzero(keep), len(pick) + np.arange(len(seed_idx))])],
-                           U, nt, w, ridge)
+        sim = _align.umeyama(X[used], Qs, w)
+        # pose step above, shape step here (template frame): point to plane on the skin, point to
+        # point at the seeds (a zero normal marks them)
+        normals = np.vstack([n[keep] @ sim.R, np.zeros((len(seed_idx), 3))])
+        c = _solve_weights(X0[used], D[:, used], sim.inverse_apply(Qs), normals, w, ridge)
     V = Vt + np.einsum("k,knj->nj", c, prior.modes)
     coefficients = {name: float(v) for name, v in zip(prior.names, c)}
     return PriorFit(similarity=sim, V=V, coefficients=coefficients, iterations=its, score=score)
