@@ -4,9 +4,9 @@ Head: ``tests/data/fit_head_asian_male.npz`` (an hm08 derived head remeshed to 6
 metres, +Z up, turned) split twice by edge midpoints (every triangle into four): 109k vertices,
 the same surface. Timed (best of 3):
 
-- the whole :func:`core.fit.fit_landmarks` (checks, preparation, alignment, non-rigid ICP,
-  transfer);
-- its non-rigid part, optimal-step NICP with one factorisation per stiffness stage (dropped
+- the whole :func:`core.fit.fit_landmarks` (checks, preparation, alignment, shape prior,
+  non-rigid ICP, transfer), and the same without the shape prior (``prior=False``);
+- its non-rigid part (from the rigid start, no prior), optimal-step NICP with one factorisation per stiffness stage (dropped
   pairs held by a proximal target, ``reuse=True``), against the same schedule with Amberg's
   weights (dropped pairs weight 0: a new matrix and factorisation every iteration,
   ``reuse=False``), and against nearest-point ICP with no stiffness schedule (the last
@@ -71,14 +71,19 @@ def main():
     truth = dict(zip(names, d["landmark_positions"]))
     print(f"head: {len(V)} vertices, {len(F)} triangles")
     tmpl = load_template()
-    cpu = []
-    t_full, result = best(lambda: fit_landmarks(V, fv, fs), cpu=cpu)
-    T = np.array([truth[k] for k in result.landmarks])
-    med, worst = errors(np.array([v["position"] for v in result.landmarks.values()]), T)
-    print(
-        f"whole fit: {t_full:.2f} s wall, {cpu[0]:.2f} s CPU (target 3 s); landmark error median "
-        f"{med:.2f} mm, worst {worst:.2f} mm; load average {os.getloadavg()[0]:.1f}"
-    )
+    whole = {}
+    for label, use_prior in (("whole fit", True), ("whole fit without the shape prior", False)):
+        cpu = []
+        t_full, result = best(lambda p=use_prior: fit_landmarks(V, fv, fs, prior=p), cpu=cpu)
+        T = np.array([truth[k] for k in result.landmarks])
+        med, worst = errors(np.array([v["position"] for v in result.landmarks.values()]), T)
+        whole[label] = (t_full, cpu[0])
+        print(
+            f"{label}: {t_full:.2f} s wall, {cpu[0]:.2f} s CPU (target 3 s); landmark error median "
+            f"{med:.2f} mm, worst {worst:.2f} mm; load average {os.getloadavg()[0]:.1f}"
+        )
+    (w1, c1), (w0, c0) = whole.values()
+    print(f"ratio with / without the prior: {w1 / w0:.2f}x wall, {c1 / c0:.2f}x CPU")
 
     surf = target.prepare_target(V, fv, fs)
     sim = align.align(tmpl, surf).similarity

@@ -184,7 +184,7 @@ def _stage(template, target, P, d, w, tau, lu, seed_rhs, system, symmetric, lam,
         ok &= w > 0
         U[~ok] = P[~ok]
         if symmetric:
-            U, ok = _pull_back(target, P, N, U, ok, tau, w)
+            U, ok = _pull_back(target, P, N, U, ok, tau, w, across=kappa == 0)
         if system is None:
             X = lu.solve(_rhs(d, w, U) + seed_rhs)
         else:
@@ -197,10 +197,13 @@ def _stage(template, target, P, d, w, tau, lu, seed_rhs, system, symmetric, lam,
     return P, moved, its, ok, last_step
 
 
-def _pull_back(target, P, N, U, ok, tau, w, samples=6000):
+def _pull_back(target, P, N, U, ok, tau, w, samples=6000, across=False):
     """Add the target-to-template pairs: every (sampled) target vertex near the template pulls
     its closest template vertex; a vertex's target becomes the mean of its own closest point
-    and the target points that chose it (the weight stays: the matrix does not change)."""
+    and the target points that chose it (the weight stays: the matrix does not change).
+    ``across``: each target point pulls only along the template vertex's normal (onto the
+    vertex's tangent plane), so the pairs close gaps without sliding vertices along the skin
+    toward the centres of the target areas that chose them."""
     Vt = target.V
     step = max(1, len(Vt) // samples)
     S, Sn = Vt[::step], target.normals[::step]
@@ -209,6 +212,8 @@ def _pull_back(target, P, N, U, ok, tau, w, samples=6000):
     j, S, Sn = j[keep], S[keep], Sn[keep]
     keep = (np.einsum("ij,ij->i", N[j], Sn) > COS_NORMAL) & (w[j] > 0)
     j, S = j[keep], S[keep]
+    if across:
+        S = P[j] + np.einsum("ij,ij->i", S - P[j], N[j])[:, None] * N[j]
     n = len(P)
     count = np.bincount(j, minlength=n).astype(np.float64)
     total = np.stack([np.bincount(j, S[:, c], minlength=n) for c in range(3)], axis=1)

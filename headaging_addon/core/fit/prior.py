@@ -87,45 +87,74 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
     c = np.zeros(len(prior.names))
     score, its = np.inf, 0
     cos_max = np.cos(np.radians(60.0))
+    axes = np.repeat(np.eye(3)[None], len(seed_idx), axis=0).reshape(-1, 3)
+    seed_w = 0.2 * len(pick) / max(len(seed_idx), 1)  # as the alignment weighs seeds
     for its in range(1, iterations + 1):
         X = X0 + np.einsum("k,kpj->pj", c, D)
         Y = sim.apply(X[: len(pick)])
         _, j = points.tree.query(Y)
         Q, n = points.V[j], points.normals[j]
-        Q = Y - np.einsum("ij,ij->i", Y - Q, n)[:, None] * n  # onto the tangent plane
-        dist = np.linalg.norm(Y - Q, axis=1)
+        dist = np.abs(np.einsum("ij,ij->i", Y - Q, n))  # to the tangent plane
         # the modes are smooth (a few mm): the bare template's normals stand for the shaped one's
         agree = np.einsum("ij,ij->i", normals0[: len(pick)] @ sim.R.T, n) > cos_max
         keep = agree & (dist <= np.quantile(dist[agree], 0.8)) if agree.any() else ~agree
         score = float(dist[keep].mean() / sim.scale)
-        used = np.concatenate([np.flatnonzero(keep), len(pick) + np.arange(len(seed_idx))])
-        w = np.ones(len(used))
-        w[keep.sum() :] = 0.2 * keep.sum() / max(len(seed_idx), 1)  # as the alignment weighs seeds
-        Qs = np.vstack([Q[keep], seed_pos])
-        sim = _align.umeyama(X[used], Qs, w)
-        # pose step above, shape step here (template frame): point to plane on the skin, point to
-        # point at the seeds (a zero normal marks them)
-        normals = np.vstack([n[keep] @ sim.R, np.zeros((len(seed_idx), 3))])
-        c = _solve_weights(X0[used], D[:, used], sim.inverse_apply(Qs), normals, w, ridge)
+        # rows of the linearised problem (template frame): one per skin pair along its normal,
+        # three per seed (point to point)
+        rows_x = np.concatenate([np.flatnonzero(keep), len(pick) + np.repeat(np.arange(len(seed_idx)), 3)])
+        U = sim.inverse_apply(np.vstack([Q[keep], np.repeat(seed_pos, 3, axis=0)]))
+        N = np.vstack([n[keep] @ sim.R, axes])
+        w = np.concatenate([np.ones(int(keep.sum())), np.full(3 * len(seed_idx), seed_w)])
+        step, c = _gauss_newton_step(X[rows_x], D[:, rows_x], U, N, w, c, ridge)
+        sim = _compose(sim, step)
+        if np.abs(step).max() < 1e-5:
+            break
     V = Vt + np.einsum("k,knj->nj", c, prior.modes)
     coefficients = {name: float(v) for name, v in zip(prior.names, c)}
     return PriorFit(similarity=sim, V=V, coefficients=coefficients, iterations=its, score=score)
 
 
-def _solve_weights(X0, D, U, nt, w, ridge):
-    """``c`` minimising ``sum_i w_i r_i^2 + lam |c|^2``: ``r_i = nt_i . (X0_i + D_i c - U_i)`` where
-    ``nt_i`` is a unit normal, and the full 3-vector difference where ``nt_i`` is zero (seeds)."""
-    plane = np.linalg.norm(nt, axis=1) > 0
-    A_plane = np.einsum("kpj,pj->pk", D[:, plane], nt[plane])
-    b_plane = np.einsum("pj,pj->p", U[plane] - X0[plane], nt[plane])
-    A_point = D[:, ~plane].transpose(1, 2, 0).reshape(-1, D.shape[0])
-    b_point = (U[~plane] - X0[~plane]).ravel()
-    A = np.vstack([A_plane, A_point])
-    b = np.concatenate([b_plane, b_point])
-    ww = np.concatenate([w[plane], np.repeat(w[~plane], 3)])
-    N = A.T @ (ww[:, None] * A)
-    lam = ridge * float(np.mean(np.diag(N))) if len(N) else 0.0
-    return np.linalg.solve(N + lam * np.eye(len(N)), A.T @ (ww * b)) if len(N) else np.zeros(0)
+def _gauss_newton_step(X, D, U, N, w, c, ridge):
+    """One linearised least-squares step of pose and weights together.
+
+    Residual per row: ``N_i . ((1 + sigma) X_i + omega x X_i + tau + D_i dc - U_i)``; ``X`` (r, 3)
+    the shaped template points, ``D`` (K, r, 3), ``U`` (r, 3) target points and ``N`` (r, 3) unit
+    directions in the template frame, ``w`` (r,) weights. Minimises ``sum w r^2 + lam |c + dc|^2``
+    (``lam``: ``ridge`` times the mean diagonal of the weights' block). Returns ``((7,) sigma,
+    omega, tau; c + dc)``.
+    """
+    K = D.shape[0]
+    J = np.hstack(
+        [
+            np.einsum("ij,ij->i", N, X)[:, None],
+            np.cross(X, N),  # omega . (X x N) = N . (omega x X)
+            N,
+            np.einsum("kij,ij->ik", D, N),
+        ]
+    )
+    r = np.einsum("ij,ij->i", N, U - X)
+    H = J.T @ (w[:, None] * J)
+    g = J.T @ (w * r)
+    lam = ridge * float(np.mean(np.diag(H)[7:])) if K else 0.0
+    H[7:, 7:] += lam * np.eye(K)
+    g[7:] -= lam * c
+    x = np.linalg.solve(H, g)
+    return x[:7], c + x[7:]
+
+
+def _compose(sim, step):
+    """``sim`` after the small similarity ``x -> exp(sigma) Rot(omega) x + tau`` of ``step``."""
+    sigma, omega, tau = step[0], step[1:4], step[4:7]
+    angle = float(np.linalg.norm(omega))
+    Kx = np.array([[0, -omega[2], omega[1]], [omega[2], 0, -omega[0]], [-omega[1], omega[0], 0]])
+    if angle > 0:
+        Kx = Kx / angle
+        Rw = np.eye(3) + np.sin(angle) * Kx + (1 - np.cos(angle)) * Kx @ Kx
+    else:
+        Rw = np.eye(3)
+    return _align.Similarity(
+        scale=float(sim.scale * np.exp(sigma)), R=sim.R @ Rw, t=sim.t + sim.scale * sim.R @ tau
+    )
 
 
 def _vertex_normals(template):
