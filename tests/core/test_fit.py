@@ -3,6 +3,12 @@
 Accuracy is measured on hm08 derived heads given another topology (``tests/data``, made by
 ``tools/make_fit_test_heads.py``: decimated triangles, metres, +Z up, turned by a few degrees)
 against the positions of the hm08 landmark vertices on those heads.
+
+The fit's shape prior (core/fit/prior) is made of MPFB2's six young ethnic macro keys, the same
+MakeHuman keys that made the young test heads: with the whole prior those heads are in its span
+(a circular check). So every head is also fitted with the prior *without* the key that made it
+(:data:`LEAVE_OUT`, leave one out) and without any prior; the old heads are out of the span in
+any case (no old key is in the prior).
 """
 
 from pathlib import Path
@@ -14,11 +20,22 @@ from headaging_addon.core import landmarks as lm
 from headaging_addon.core import mesh
 from headaging_addon.core.errors import HeadagingError
 from headaging_addon.core.fit import FitError, align, fit_landmarks, nicp, target, units
+from headaging_addon.core.fit.prior import load_prior
 from headaging_addon.core.fit.template import load_template
 
 DATA = Path(__file__).resolve().parents[1] / "data"
-#: the fit was developed on the first three; male_young was added afterwards as a held-out check
-HEADS = ("female_young", "male_old", "asian_male", "male_young")
+#: the fit was developed on the first three; male_young was added afterwards as a held-out check,
+#: female_old with the shape prior
+HEADS = ("female_young", "male_old", "asian_male", "male_young", "female_old")
+#: the prior's key with each head's ethnicity and gender (young; the old heads' own keys are absent)
+LEAVE_OUT = {
+    "female_young": "$md-$ca-$fe-$yn",
+    "male_old": "$md-$ca-$ma-$yn",
+    "asian_male": "$md-$as-$ma-$yn",
+    "male_young": "$md-$ca-$ma-$yn",
+    "female_old": "$md-$ca-$fe-$yn",
+}
+OUT_OF_SPAN = ("male_old", "female_old")
 
 
 def load_head(name):
@@ -35,14 +52,33 @@ def rotation(axis, degrees):
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
 
 
-@pytest.fixture(scope="module")
-def fits():
-    """One fit per test head (they take a few seconds each)."""
+def _fit_all(prior_for):
     out = {}
     for name in HEADS:
         V, fv, fs, truth = load_head(name)
-        out[name] = (fit_landmarks(V, fv, fs), V, truth)
+        out[name] = (fit_landmarks(V, fv, fs, prior=prior_for(name)), V, truth)
     return out
+
+
+@pytest.fixture(scope="module")
+def fits():
+    """One fit per test head, with the shipped prior (they take a few seconds each)."""
+    return _fit_all(lambda name: True)
+
+
+@pytest.fixture(scope="module")
+def fits_leave_one_out():
+    return _fit_all(lambda name: load_prior().without(LEAVE_OUT[name]))
+
+
+@pytest.fixture(scope="module")
+def fits_without_prior():
+    return _fit_all(lambda name: False)
+
+
+def worst_mm(fits, name):
+    result, _, truth = fits[name]
+    return max(errors_mm(result, truth).values())
 
 
 def errors_mm(result, truth):
@@ -96,19 +132,41 @@ def test_remeshed_heads_landmark_median_error(fits, name):
     assert np.median(list(err.values())) <= 2.0, sorted(err.items(), key=lambda kv: -kv[1])[:5]
 
 
+@pytest.mark.parametrize("name", HEADS)
+def test_leave_one_out_landmark_median_error(fits_leave_one_out, name):
+    """Median <= 2 mm also with the prior that lacks the head's own key."""
+    result, _, truth = fits_leave_one_out[name]
+    assert np.median(list(errors_mm(result, truth).values())) <= 2.0
+
+
+@pytest.mark.parametrize("name", HEADS)
+def test_prior_never_makes_the_worst_error_worse(fits, fits_leave_one_out, fits_without_prior, name):
+    """Measured without the prior: worst 6.9-10.8 mm. With it, also leaving the head's own key
+    out, no head's worst landmark is farther off."""
+    without = worst_mm(fits_without_prior, name)
+    assert without > 5.0  # the problem the prior is for
+    assert worst_mm(fits, name) <= without and worst_mm(fits_leave_one_out, name) <= without
+
+
+def test_worst_error_with_the_shipped_prior(fits):
+    """Worst <= 5 mm with the shipped prior on every head. Circular for the three young heads
+    (their own key is in the prior); the old heads are out of its span (no old key). The honest
+    check of issue 12's target is the leave-one-out test below."""
+    assert max(worst_mm(fits, name) for name in HEADS) <= 5.0
+    assert max(worst_mm(fits, name) for name in OUT_OF_SPAN) <= 5.0
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason="measured worst 7-11 mm (tr on female_young, go on male_old and male_young, ch on "
-    "asian_male); issue 12 asks for <= 5 mm. The fitted surface lies within 0.1 mm of the head there: "
-    "the error is where along smooth skin the hm08 vertex sits on a MakeHuman-morphed head (the male "
-    "targets move the jaw-angle vertex 7-10 mm back and down relative to the ear, at a spot no more "
-    "curved than its surroundings). Tried without reaching 5 mm on these and two more held-out heads: "
+    reason="leave one out (the prior without the head's own key), measured worst: female_young 4.7 mm "
+    "(g), male_old 4.9 (go), asian_male 5.4 (ch), male_young 2.9 (sba), female_old 7.3 (sba); issue 12 "
+    "asks for <= 5 mm. Without the prior: 6.9-10.8 mm, the error being where along smooth skin the hm08 "
+    "vertex sits on a MakeHuman-morphed head. Tried without the prior and without reaching 5 mm: "
     "stiffness weights by edge length, gamma 0.3/3, normal-aware pairing 0.15/0.3, point-to-surface "
     "pairs, no neck data, a longer schedule, per-landmark rigid patch refinement (radius 2-5 cm)",
 )
-def test_remeshed_heads_landmark_worst_error(fits):
-    worst = max(max(errors_mm(r, truth).values()) for r, _, truth in fits.values())
-    assert worst <= 5.0
+def test_remeshed_heads_landmark_worst_error_leave_one_out(fits_leave_one_out):
+    assert max(worst_mm(fits_leave_one_out, name) for name in HEADS) <= 5.0
 
 
 def test_landmarks_lie_on_the_surface_at_their_vertex(fits):
