@@ -1,4 +1,4 @@
-"""The whole fit: check the head, align, register, carry the landmarks over, say how sure it is.
+"""The whole fit: check the head, align, shape by the prior, register, carry the landmarks over, say how sure it is.
 
 :func:`fit_landmarks` takes a head mesh of any topology, orientation and unit and returns a
 :class:`FitResult`: for each of the 38 hm08 landmarks its position on the head's surface
@@ -99,7 +99,9 @@ def fit_landmarks(
     """Find the 38 hm08 landmarks on a head mesh (any topology, pose, unit).
 
     ``V`` (n, 3) object-space positions; faces as in :mod:`headaging_addon.core.mesh`;
-    ``seeds``: ``{landmark name: (3,) object-space point}`` for a hard start. Returns a
+    ``seeds``: ``{landmark name: (3,) object-space point}`` for a hard start. ``prior``: True for
+    the shipped shape prior (:mod:`.prior`), a :class:`.prior.ShapePrior`, or False for none (the
+    NICP then starts from the bare template and pulls along the skin, ``kappa`` 1). Returns a
     :class:`FitResult`; raises :class:`FitError` / :class:`HeadagingError` (see module notes).
     """
     template = load_template()

@@ -1,12 +1,12 @@
 """A linear shape prior of the hm08 head, fitted together with the pose before the non-rigid ICP.
 
 The template's shape is ``V + sum_k c_k D_k``: ``D_k`` (4280, 3) are deformation modes of the
-hm08 head in the template's frame (decimetres), ``c`` their weights. :func:`fit_prior` alternates
-a trimmed similarity step (Umeyama, as in :mod:`.align`) with a ridge-regularised linear
-least-squares step for ``c`` on the same pairs, point to plane (the distance along the target's
-normal only, so the shape, not the pairing, decides where a template vertex slides to along the
-skin). The non-rigid ICP then starts from that shape, and its stiffness holds the deformation
-near it instead of near the bare template.
+hm08 head in the template's frame (decimetres), ``c`` their weights. :func:`fit_prior` finds the
+similarity and ``c`` together by Gauss-Newton steps of a point-to-plane ICP (pairs found again
+each step: closest target vertex, its tangent plane, the closest 80 %; a small ridge on ``c``).
+Point to plane counts only the distance across the skin, so the shape, not the pairing, decides
+where a template vertex lies along it. The non-rigid ICP (:mod:`.nicp`) then starts from that
+shape, and its stiffness holds the deformation near it instead of near the bare template.
 
 ``hm08_prior.npz`` (beside this module, CC0, made by ``tools/make_fit_test_heads.py prior``):
 ``modes`` (K, 4280, 3) float32 decimetres and their ``names``. The shipped modes are MPFB2's
@@ -27,7 +27,7 @@ from . import align as _align
 PRIOR_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hm08_prior.npz")
 #: ridge on ``c`` relative to the mean diagonal of the normal equations
 RIDGE = 1e-3
-#: alternations of the pose and the shape weights
+#: most Gauss-Newton steps (it stops earlier once a step is below 1e-5)
 ITERATIONS = 12
 
 
@@ -89,7 +89,8 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
     cos_max = np.cos(np.radians(60.0))
     axes = np.repeat(np.eye(3)[None], len(seed_idx), axis=0).reshape(-1, 3)
     seed_w = 0.2 * len(pick) / max(len(seed_idx), 1)  # as the alignment weighs seeds
-    for its in range(1, iterations + 1):
+    for _ in range(iterations):
+        its += 1
         X = X0 + np.einsum("k,kpj->pj", c, D)
         Y = sim.apply(X[: len(pick)])
         _, j = points.tree.query(Y)
