@@ -1,4 +1,4 @@
-"""The whole fit: check the head, align, shape by the prior, register, carry the landmarks over, say how sure it is.
+"""The whole fit: check the head, align, shape, register, carry the landmarks over, say how sure it is.
 
 :func:`fit_landmarks` takes a head mesh of any topology, orientation and unit and returns a
 :class:`FitResult`: for each of the 38 hm08 landmarks its position on the head's surface
