@@ -148,6 +148,16 @@ def test_prior_never_makes_the_worst_error_worse(fits, fits_leave_one_out, fits_
     assert worst_mm(fits, name) <= without and worst_mm(fits_leave_one_out, name) <= without
 
 
+@pytest.mark.parametrize("name", ["female_young", "asian_male", "male_young"])
+def test_prior_weights_find_the_key_that_made_a_young_head(fits, name):
+    """Each young head is Basis plus one key at 1.0: the fitted weights say which (report)."""
+    rep = fits[name][0].report["prior"]
+    assert rep["used"]
+    weights = rep["coefficients"]
+    assert weights[LEAVE_OUT[name]] == pytest.approx(1.0, abs=0.1)
+    assert all(abs(v) < 0.15 for k, v in weights.items() if k != LEAVE_OUT[name])
+
+
 def test_worst_error_with_the_shipped_prior(fits):
     """Worst <= 5 mm with the shipped prior on every head. Circular for the three young heads
     (their own key is in the prior); the old heads are out of its span (no old key). The honest

@@ -80,3 +80,13 @@ def test_fit_recovers_the_weights_and_pose_of_a_head_made_from_the_modes():
     # a start that is off by 2 cm (the alignment is often worse than the prior's fit) converges too
     off = align.Similarity(scale=start.scale, R=start.R, t=start.t + [0.0, 20.0, 0.0])
     assert np.abs(fp.fit_prior(t, surf, off, p).similarity.apply(fit.V) - V).max() < 1.0
+
+
+def test_the_bare_template_gets_zero_weights():
+    """On the template itself (turned, in metres) nothing in the prior fits better than none."""
+    t = load_template()
+    V = 0.1 * t.V @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]).T  # dm -> m, +Z up
+    surf = target.prepare_target(V, t.face_verts, t.face_starts)
+    fit = fp.fit_prior(t, surf, align.align(t, surf).similarity, fp.load_prior())
+    assert max(abs(v) for v in fit.coefficients.values()) < 0.02
+    assert np.abs(fit.similarity.apply(fit.V) - V).max() < 2e-4  # m

@@ -128,9 +128,16 @@ def fit_landmarks(
         prior = _prior.load_prior()
     if prior:
         shaped = _prior.fit_prior(template, target, sim, prior, seeds=_seed_vertices(template, seeds))
-        sim = shaped.similarity
-        template = dataclasses.replace(template, V=shaped.V)
-        report["prior"] = {"coefficients": shaped.coefficients, "iterations": shaped.iterations}
+        report["prior"] = {
+            "coefficients": shaped.coefficients,
+            "iterations": shaped.iterations,
+            "used": shaped.used,
+        }
+        if not shaped.used:
+            prior = False
+        else:
+            sim = shaped.similarity
+            template = dataclasses.replace(template, V=shaped.V)
     local = target.transformed(1.0 / sim.scale, sim.R.T, -sim.R.T @ sim.t / sim.scale)
     seeds_tf = {k: sim.inverse_apply(p) for k, p in seeds.items()}
     res = _nicp.register(

@@ -61,7 +61,8 @@ class PriorFit:
     V: np.ndarray  # (n, 3) the template shaped by the prior (template frame)
     coefficients: dict  # mode name -> weight
     iterations: int
-    score: float  # trimmed mean distance of the last pairs (template units)
+    score: float  # trimmed mean distance to the target's tangent planes (template units)
+    used: bool = True  # False: the prior fitted worse than the start, which is returned
 
 
 def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations=ITERATIONS, ridge=RIDGE):
@@ -71,7 +72,8 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
 
     Template points: ``samples`` of the visible skin above the chin (as in the alignment). Pairs:
     the closest target vertex, onto its tangent plane; the 80 % closest with normals within 60
-    degrees are kept.
+    degrees are kept. When the result fits worse than the start (that mean distance), the start
+    is returned with all weights 0.
     """
     rng = np.random.default_rng(1)
     points = _align._subsample(target, 15000, rng)
@@ -85,21 +87,16 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
     X0, D = Vt[rows], prior.modes[:, rows]  # (p, 3), (K, p, 3)
     normals0 = _vertex_normals(template)[rows]
     c = np.zeros(len(prior.names))
-    score, its = np.inf, 0
-    cos_max = np.cos(np.radians(60.0))
     axes = np.repeat(np.eye(3)[None], len(seed_idx), axis=0).reshape(-1, 3)
     seed_w = 0.2 * len(pick) / max(len(seed_idx), 1)  # as the alignment weighs seeds
+    start = sim
+    its = 0
     for _ in range(iterations):
         its += 1
         X = X0 + np.einsum("k,kpj->pj", c, D)
-        Y = sim.apply(X[: len(pick)])
-        _, j = points.tree.query(Y)
-        Q, n = points.V[j], points.normals[j]
-        dist = np.abs(np.einsum("ij,ij->i", Y - Q, n))  # to the tangent plane
-        # the modes are smooth (a few mm): the bare template's normals stand for the shaped one's
-        agree = np.einsum("ij,ij->i", normals0[: len(pick)] @ sim.R.T, n) > cos_max
-        keep = agree & (dist <= np.quantile(dist[agree], 0.8)) if agree.any() else ~agree
-        score = float(dist[keep].mean() / sim.scale)
+        Q, n, keep, score = _pairs(points, sim, X[: len(pick)], normals0[: len(pick)])
+        if its == 1:
+            start_score = score
         # rows of the linearised problem (template frame): one per skin pair along its normal,
         # three per seed (point to point)
         rows_x = np.concatenate([np.flatnonzero(keep), len(pick) + np.repeat(np.arange(len(seed_idx)), 3)])
@@ -110,9 +107,30 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
         sim = _compose(sim, step)
         if np.abs(step).max() < 1e-5:
             break
+    X = X0 + np.einsum("k,kpj->pj", c, D)
+    score = _pairs(points, sim, X[: len(pick)], normals0[: len(pick)])[3]
+    used = bool(score <= start_score)
+    if not used:  # the prior made the fit worse (or failed): the bare template
+        sim, c, score = start, np.zeros_like(c), start_score
     V = Vt + np.einsum("k,knj->nj", c, prior.modes)
     coefficients = {name: float(v) for name, v in zip(prior.names, c)}
-    return PriorFit(similarity=sim, V=V, coefficients=coefficients, iterations=its, score=score)
+    return PriorFit(similarity=sim, V=V, coefficients=coefficients, iterations=its, score=score, used=used)
+
+
+def _pairs(points, sim, X, normals):
+    """Pairs of the template points ``X`` (p, 3) (template frame, bare-template ``normals``)
+    under ``sim``: ``(Q (p, 3) closest target vertices, n (p, 3) their normals, keep (p,), score)``;
+    ``keep``: normals within 60 degrees and among the 80 % closest to the target's tangent plane;
+    ``score``: their mean distance to it (template units)."""
+    Y = sim.apply(X)
+    _, j = points.tree.query(Y)
+    Q, n = points.V[j], points.normals[j]
+    dist = np.abs(np.einsum("ij,ij->i", Y - Q, n))
+    # the modes are smooth (a few mm): the bare template's normals stand for the shaped one's
+    agree = np.einsum("ij,ij->i", normals @ sim.R.T, n) > np.cos(np.radians(60.0))
+    keep = agree & (dist <= np.quantile(dist[agree], 0.8)) if agree.any() else ~agree
+    score = float(dist[keep].mean() / sim.scale) if keep.any() else np.inf
+    return Q, n, keep, score
 
 
 def _gauss_newton_step(X, D, U, N, w, c, ridge):
