@@ -1,4 +1,4 @@
-"""The whole fit: check the head, align, register, carry the landmarks over, say how sure it is.
+"""The whole fit: check the head, align, shape, register, carry the landmarks over, say how sure it is.
 
 :func:`fit_landmarks` takes a head mesh of any topology, orientation and unit and returns a
 :class:`FitResult`: for each of the 38 hm08 landmarks its position on the head's surface
@@ -22,6 +22,7 @@ stiffness stage (a landmark still travelling at the lowest stiffness is less cer
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -30,6 +31,7 @@ import numpy as np
 from ..errors import HeadagingError
 from . import align as _align
 from . import nicp as _nicp
+from . import prior as _prior
 from .target import prepare_target
 from .template import MM_PER_UNIT, load_template
 
@@ -42,6 +44,9 @@ NOT_A_HEAD_COVERAGE = 0.3
 MAX_RESIDUAL_MM = 3.0
 NEIGHBOURHOOD_MM = 10.0
 MAX_LAST_STEP_MM = 0.5
+#: the NICP's pull along the surface with the prior (0: the prior's shape decides where a vertex
+#: sits along smooth skin; the data term only closes the gap across it); 1 without it
+PRIOR_KAPPA = 0.0
 COMMON_UNITS = {1.0: "m", 0.1: "dm", 0.01: "cm", 0.001: "mm", 0.0254: "in"}
 
 
@@ -88,11 +93,15 @@ def _seed_vertices(template, seeds_tf):
     return {template.landmarks[k]: p for k, p in seeds_tf.items()}
 
 
-def fit_landmarks(V, face_verts, face_starts, seeds=None, what="the mesh", schedule=None, reuse=True):
+def fit_landmarks(
+    V, face_verts, face_starts, seeds=None, what="the mesh", schedule=None, reuse=True, prior=True
+):
     """Find the 38 hm08 landmarks on a head mesh (any topology, pose, unit).
 
     ``V`` (n, 3) object-space positions; faces as in :mod:`headaging_addon.core.mesh`;
-    ``seeds``: ``{landmark name: (3,) object-space point}`` for a hard start. Returns a
+    ``seeds``: ``{landmark name: (3,) object-space point}`` for a hard start. ``prior``: True for
+    the shipped shape prior (:mod:`.prior`), a :class:`.prior.ShapePrior`, or False for none (the
+    NICP then starts from the bare template and pulls along the skin, ``kappa`` 1). Returns a
     :class:`FitResult`; raises :class:`FitError` / :class:`HeadagingError` (see module notes).
     """
     template = load_template()
@@ -115,6 +124,20 @@ def fit_landmarks(V, face_verts, face_starts, seeds=None, what="the mesh", sched
             f"within {MAX_RIGID_MM:g} mm); if it is a head, give --seed points (prn, en_l, en_r, ch_l, ch_r)",
             report,
         )
+    if prior is True:
+        prior = _prior.load_prior()
+    if prior:
+        shaped = _prior.fit_prior(template, target, sim, prior, seeds=_seed_vertices(template, seeds))
+        report["prior"] = {
+            "coefficients": shaped.coefficients,
+            "iterations": shaped.iterations,
+            "used": shaped.used,
+        }
+        if not shaped.used:
+            prior = False
+        else:
+            sim = shaped.similarity
+            template = dataclasses.replace(template, V=shaped.V)
     local = target.transformed(1.0 / sim.scale, sim.R.T, -sim.R.T @ sim.t / sim.scale)
     seeds_tf = {k: sim.inverse_apply(p) for k, p in seeds.items()}
     res = _nicp.register(
@@ -123,6 +146,7 @@ def fit_landmarks(V, face_verts, face_starts, seeds=None, what="the mesh", sched
         seeds=_seed_vertices(template, seeds_tf),
         schedule=schedule or _nicp.SCHEDULE,
         reuse=reuse,
+        kappa=PRIOR_KAPPA if prior else 1.0,
     )
     report["nonrigid"] = {"stages": res.stages, "converged": bool(res.converged)}
     face = template.face_region & (template.weights > 0)
