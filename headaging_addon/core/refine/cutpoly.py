@@ -16,9 +16,11 @@ from __future__ import annotations
 import numpy as np
 
 from .. import arrays
+from .cutfix import _triangulate
 from .faces import corner_angles
 
 K = 48  # the most corners a piece may have
+FLAT_FAN = 1e-6  # radians: a fan with a smaller angle has a flat triangle (three corners in line)
 
 
 def as_polygons(tv, cw):
@@ -244,22 +246,42 @@ def edge_roots(work, lo, hi, plo, phi_, level, levels):
     return np.where(worse[side], guess, u)
 
 
+def _no_flat_triangles(P):
+    """(k - 2, 3) corner places of a triangulation of the convex polygon ``P`` (k, 3) with the largest
+    smallest angle and no triangle with its corners on one straight run of sides (corners in line
+    there: every fan of a polygon with such runs on two sides has a flat triangle)."""
+    d = np.roll(P, -1, axis=0) - P  # side j: from corner j to corner j + 1
+    before = np.roll(d, 1, axis=0)
+    turn = np.linalg.norm(np.cross(before, d), axis=1)
+    bend = turn > 1e-9 * np.linalg.norm(before, axis=1) * np.linalg.norm(d, axis=1)
+    side = np.cumsum(bend)  # a side after a bend starts a new run (before the first: the last run)
+    side = np.where(side == 0, side[-1], side)
+    return np.asarray(_triangulate(P, side.tolist()), np.int64)
+
+
 def best_fans(positions, pv, pn, pcw):
     """Triangles of the convex polygons ``pv`` (m, K), ``pn`` corners: for each, the fan from one of its
-    corners whose smallest angle is largest (the first on ties); ``positions(ids) -> (k, 3)``.
-    Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``."""
+    corners whose smallest angle is largest (the first on ties); where every fan has a flat triangle
+    (corners in line on two of its sides, :data:`FLAT_FAN`), :func:`_no_flat_triangles` instead;
+    ``positions(ids) -> (k, 3)``. Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``."""
     tv, tcw, owner = [], [], []
     for k in np.unique(pn).tolist():
         r = np.flatnonzero(pn == k)
         fans = np.array([[[s, (s + t) % k, (s + t + 1) % k] for t in range(1, k - 1)] for s in range(k)])
         if k == 3:
-            pick = np.zeros(len(r), np.int64)
+            corners = fans[np.zeros(len(r), np.int64)]
         else:
             P = positions(pv[r, :k].reshape(-1)).reshape(len(r), k, 3)
             T = P[:, fans.reshape(-1)].reshape(-1, 3, 3)
-            q = corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0))).min(axis=1)
-            pick = np.argmax(q.reshape(len(r), k, k - 2).min(axis=2), axis=1)
-        corners = fans[pick]  # (len(r), k - 2, 3)
+            q = (
+                corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0)))
+                .min(axis=1)
+                .reshape(len(r), k, k - 2)
+            )
+            best = q.min(axis=2)
+            corners = fans[np.argmax(best, axis=1)]  # (len(r), k - 2, 3)
+            for row in np.flatnonzero(best.max(axis=1) < FLAT_FAN).tolist():
+                corners[row] = _no_flat_triangles(P[row])
         tv.append(np.take_along_axis(pv[r, :k], corners.reshape(len(r), -1), axis=1).reshape(-1, 3))
         tcw.append(pcw[r[:, None], corners.reshape(len(r), -1)].reshape(-1, 3, 4))
         owner.append(np.repeat(r, k - 2))
