@@ -61,7 +61,7 @@ from .cutfix import assemble_cut, insert_hanging, repair_hanging
 from .cutflip import improve_angles
 from .cutslide import slide_onto
 from .faces import corner_angles, initial_triangles
-from .tables import Columns, Neighbourhood
+from .tables import Columns, Neighbourhood, face_corners, lengths
 
 ROOT_STEPS = 6
 #: a corner closer to a level of a constraining field than this fraction of its longest polygon
@@ -81,6 +81,9 @@ class CutField:
     snap: np.ndarray
     constrain: bool = True  # its level lines stay edges when triangles are flipped (:mod:`.cutflip`)
     slide: float = 0.0  # how far its vertices may later slide onto a constraining field's lines
+    #: a face with an edge across which ``phi`` changes by more than this times the edge's length
+    #: (a jump) is left out: its levels would all cross that edge, crowded together (None: keep all)
+    lipschitz: float | None = None
 
 
 class CutWork:
@@ -155,7 +158,7 @@ class CutWork:
 
     def cut(self, field, max_new):
         """Cut the working polygons of ``field.faces`` along its levels (steps 1-3 of the module notes)."""
-        faces = np.asarray(field.faces, np.int64)
+        faces = _continuous(self, field)
         self.activate(faces)
         self._phi = field.phi
         levels = np.asarray(field.levels, np.float64)
@@ -262,6 +265,20 @@ class CutWork:
         self.cs = np.concatenate([self.cs, cs])
         self.face = np.concatenate([self.face, src])
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
+
+
+def _continuous(work, field):
+    """The faces of ``field`` without a jump of its ``phi`` on an edge (see :attr:`CutField.lipschitz`)."""
+    faces = np.asarray(field.faces, np.int64)
+    if field.lipschitz is None or not len(faces):
+        return faces
+    corners, nxt, owner = face_corners(work.fs, faces)
+    ends = np.concatenate([work.fv[corners], work.fv[nxt]])
+    ids, inv = arrays.unique_inverse(ends)
+    phi = np.asarray(field.phi(work.V[ids]), np.float64)[inv].reshape(2, -1)
+    P = work.V[ends].reshape(2, -1, 3)
+    jump = np.abs(phi[0] - phi[1]) > field.lipschitz * lengths(P[0], P[1])
+    return faces[np.bincount(owner, weights=jump, minlength=len(faces)) == 0]
 
 
 def _longest_sides(work, p, ids):

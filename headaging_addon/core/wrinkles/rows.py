@@ -272,6 +272,14 @@ def cross_sections(V, face_verts, face_starts, erosion, line, width, arcs):
     return bottom, crest
 
 
+#: the row field is a signed distance (changes by at most an edge's length along it) except where its
+#: side flips away from the line (where the surface folds under it, as into the eye socket); the arc
+#: length jumps where its closest point does (the concave side of a bend): faces across such jumps
+#: are not cut by that field (:attr:`..refine.cut.CutField.lipschitz`)
+ROW_LIPSCHITZ = 2.0
+ALONG_LIPSCHITZ = 4.0
+
+
 def aligned_plan(surface, lines, smooth, topology):
     """The aligned cut of every wrinkle's band (``lines``: ``(spec, path, line, band verts)``):
     ``(plan, flat, on_row, defect)``. ``flat``: the plan with its new vertices flat (on the rows,
@@ -288,7 +296,10 @@ def aligned_plan(surface, lines, smooth, topology):
         if len(members) > 1:  # one line at several widths: one field with all their rows
             parts = [line_cut_field(surface, lines[i][0], line, path.faces, verts) for i in members]
             rows.levels, rows.snap = _merged_levels(parts)
-        fields += [rows, along_cut_field(s, line, rows, surface)]
+        rows.lipschitz = ROW_LIPSCHITZ
+        along = along_cut_field(s, line, rows, surface)
+        along.lipschitz = ALONG_LIPSCHITZ
+        fields += [rows, along]
     plan, W_flat, snapped = plan_cut_refinement(
         surface.V,
         surface.face_verts,
