@@ -6,6 +6,7 @@ along the whole line (:func:`~headaging_addon.core.wrinkles.rows.cross_sections`
 the line, the erosion interpolated linearly on the faces they cut).
 """
 
+import dataclasses
 import json
 
 import numpy as np
@@ -18,9 +19,10 @@ from headaging_addon.core.refine import plan as refine
 from headaging_addon.core.surface import prepare_surface
 from headaging_addon.core.wrinkles import erosion as E
 from headaging_addon.core.wrinkles import record as rec
+from headaging_addon.core.wrinkles import rows
 from headaging_addon.core.wrinkles.path import wrinkle_path
 from headaging_addon.core.wrinkles.plan import WrinkleSpec, displacement_normals, plan_wrinkle_aging
-from headaging_addon.core.wrinkles.rows import cross_sections, densify, planned_path, profile_rows
+from headaging_addon.core.wrinkles.rows import cross_sections, cut_defect, densify, planned_path, profile_rows
 
 FOREHEAD = [[-0.423, 7.94, 1.263], [0.0, 8.0, 1.395], [0.423, 7.94, 1.263]]
 SPEC = dict(name="forehead", points=FOREHEAD, depth=0.006, width=0.03, taper=0.15)
@@ -258,19 +260,48 @@ def test_one_line_at_two_widths_is_cut_as_one_field(planned):
     assert aging.plan.n_new_verts < 2500  # measured 1550
 
 
-def test_overlapping_wide_bands_fall_back_to_bisection_with_a_note(planned):
-    """Ten lines at two widths each, bands overlapping (the forehead lines): the cuts of different
-    lines cross the same sides at nearly the same points and leave triangles with a repeated
-    corner; the planner refuses that cut, bisects instead and says so in every wrinkle's row."""
-    m, surf = planned["mesh"], planned["surface"]
-    specs = [
+def _ten_at_two_widths():
+    return [
         WrinkleSpec(name=f"w{i}{k}", vertices=v, depth=0.001, width=0.03 * (1 + 0.4 * k), taper=0.1)
         for i, v in enumerate(TEN)
         for k in (0, 1)
     ]
-    aging = plan_wrinkle_aging(m.V, m.face_verts, m.face_starts, specs, surface=surf, method="aligned")
-    assert all(row["refine"] == "bisect" for row in aging.wrinkles)
-    assert all("repeated corner" in row["refine_note"] for row in aging.wrinkles)
+
+
+def test_overlapping_wide_bands_of_different_lines_are_cut_aligned(planned):
+    """Ten lines at two widths each, bands overlapping (the forehead lines): once refused (triangles
+    with a repeated corner), now cut: conforming, no defect, no note."""
+    m, surf = planned["mesh"], planned["surface"]
+    aging = plan_wrinkle_aging(
+        m.V, m.face_verts, m.face_starts, _ten_at_two_widths(), surface=surf, method="aligned"
+    )
+    assert all(row["refine"] == "aligned" and not row.get("refine_note") for row in aging.wrinkles)
+    assert cut_defect(aging.plan) == ""
     fv2, fs2 = refine.apply_faces(aging.plan, m.face_verts, m.face_starts)
     _, _, counts = cmesh.unique_edges(fv2, fs2)
-    assert counts.max() == 2
+    _, _, base = cmesh.unique_edges(m.face_verts, m.face_starts)
+    assert counts.max() == 2 and (counts == 1).sum() == (base == 1).sum()
+    assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.227
+    assert aging.plan.n_new_verts < 10_000  # measured 7665
+
+
+def test_cut_defect_names_repeated_corners_and_doubled_edges(planned):
+    plan = planned["aligned_flat"].plan
+    assert cut_defect(plan) == ""
+    T = plan.face_verts.reshape(-1, 3).copy()
+    T[0, 1] = T[0, 0]  # a repeated corner
+    T[1] = T[2]  # the same triangle twice: its three directed edges twice
+    bad = dataclasses.replace(plan, face_verts=T.reshape(-1))
+    assert cut_defect(bad) == "1 triangles with a repeated corner, 3 edges used twice in one direction"
+
+
+def test_a_refused_aligned_cut_falls_back_to_bisection_with_a_note(planned, monkeypatch):
+    """The safety net: a plan :func:`rows.cut_defect` refuses is replaced by the bisection's, and
+    every wrinkle's row says so."""
+    m, surf = planned["mesh"], planned["surface"]
+    monkeypatch.setattr(rows, "cut_defect", lambda plan: "1 triangles with a repeated corner, 0 edges")
+    specs = [WrinkleSpec(**SPEC)]
+    aging = plan_wrinkle_aging(m.V, m.face_verts, m.face_starts, specs, surface=surf, method="aligned")
+    assert [row["refine"] for row in aging.wrinkles] == ["bisect"]
+    assert "repeated corner" in aging.wrinkles[0]["refine_note"]
+    assert aging.plan.to_dict() == planned["bisect"].plan.to_dict()  # the bisection's plan exactly

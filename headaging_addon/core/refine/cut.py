@@ -15,9 +15,12 @@ giving (k,) values at (k, 3) positions; ``levels``: sorted; ``snap``: per level,
    inside one initial triangle (:mod:`.cutpoly`). The new vertices earlier fields left on the
    sides of these polygons (from faces next to theirs) are put into them first
    (:func:`.cutfix.insert_hanging`).
-2. ``phi`` is evaluated at the polygons' corners. A corner an earlier non-constraining field
-   made, close to a level of a constraining one, slides along its edge onto it
-   (:mod:`.cutslide`); a corner within ``snap[i]`` of level ``i``, or within ``EDGE_SNAP`` of its
+2. ``phi`` is evaluated at the polygons' corners. A base face with a polygon side across which
+   ``phi`` changes by more than ``lipschitz`` times the side's length (a jump of the field, where
+   every level in between would cross that side, crowded together) is left out of this field:
+   the field's crossings on its base edges hang there, as on the faces beyond the field's. A
+   corner an earlier non-constraining field made, close to a level of a constraining one, slides
+   along its edge onto it, never past another corner there (:mod:`.cutslide`); a corner within ``snap[i]`` of level ``i``, or within ``EDGE_SNAP`` of its
    longest polygon side (in units of ``phi``, a distance), is taken to be on it (the line passes through it
    instead of a hair beside it, which would leave a sliver).
 3. Each polygon whose values span some levels is cut into the slabs between them
@@ -27,7 +30,10 @@ giving (k,) values at (k, 3) positions; ``levels``: sorted; ``snap``: per level,
    (regula falsi on the side, ``ROOT_STEPS`` steps; sides across a jump of ``phi`` and sides whose
    roots would leave the levels' order keep the linear guesses), else at the linear guess.
 
-Then every polygon is fanned from the corner that gives the largest smallest angle; faces no
+Then every polygon is fanned from the corner that gives the largest smallest angle (where every
+fan has a flat triangle, corners in line on two of its sides, the triangulation of
+:func:`.cutpoly.best_fans` without one; a flat triangle later cut would cross its one straight
+side twice at one level, and leave a triangle with a repeated corner); faces no
 field cut but with new vertices on their sides (the *transition*, one ring of faces) are
 triangulated with them (dynamic programming for the largest smallest angle, no triangle with its
 three corners on one side: :func:`.cutfix.repair_hanging`); and edges inside one initial triangle
@@ -61,7 +67,7 @@ from .cutfix import assemble_cut, insert_hanging, repair_hanging
 from .cutflip import improve_angles
 from .cutslide import slide_onto
 from .faces import corner_angles, initial_triangles
-from .tables import Columns, Neighbourhood, face_corners, lengths
+from .tables import Columns, Neighbourhood, lengths
 
 ROOT_STEPS = 6
 #: a corner closer to a level of a constraining field than this fraction of its longest polygon
@@ -81,8 +87,8 @@ class CutField:
     snap: np.ndarray
     constrain: bool = True  # its level lines stay edges when triangles are flipped (:mod:`.cutflip`)
     slide: float = 0.0  # how far its vertices may later slide onto a constraining field's lines
-    #: a face with an edge across which ``phi`` changes by more than this times the edge's length
-    #: (a jump) is left out: its levels would all cross that edge, crowded together (None: keep all)
+    #: a face with a piece of a side across which ``phi`` changes by more than this times its length
+    #: (a jump) is not cut: its levels would all cross there, crowded together (None: cut all)
     lipschitz: float | None = None
 
 
@@ -158,7 +164,7 @@ class CutWork:
 
     def cut(self, field, max_new):
         """Cut the working polygons of ``field.faces`` along its levels (steps 1-3 of the module notes)."""
-        faces = _continuous(self, field)
+        faces = np.asarray(field.faces, np.int64)
         self.activate(faces)
         self._phi = field.phi
         levels = np.asarray(field.levels, np.float64)
@@ -169,6 +175,10 @@ class CutWork:
         valid = np.arange(cutpoly.K)[None, :] < self.pn[p][:, None]
         ids, inv = arrays.unique_inverse(self.pv[p][valid])
         phi = np.asarray(field.phi(self.X(ids)), np.float64)
+        if field.lipschitz is not None:
+            p, valid, ids, inv, phi = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi)
+            if not len(p):
+                return
         if field.constrain and len(levels) > 1:
             gaps = np.diff(levels)
             phi = slide_onto(self, ids, phi, levels, np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps]))
@@ -267,18 +277,24 @@ class CutWork:
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
 
 
-def _continuous(work, field):
-    """The faces of ``field`` without a jump of its ``phi`` on an edge (see :attr:`CutField.lipschitz`)."""
-    faces = np.asarray(field.faces, np.int64)
-    if field.lipschitz is None or not len(faces):
-        return faces
-    corners, nxt, owner = face_corners(work.fs, faces)
-    ends = np.concatenate([work.fv[corners], work.fv[nxt]])
-    ids, inv = arrays.unique_inverse(ends)
-    phi = np.asarray(field.phi(work.V[ids]), np.float64)[inv].reshape(2, -1)
-    P = work.V[ends].reshape(2, -1, 3)
-    jump = np.abs(phi[0] - phi[1]) > field.lipschitz * lengths(P[0], P[1])
-    return faces[np.bincount(owner, weights=jump, minlength=len(faces)) == 0]
+def _without_jumps(work, bound, p, valid, ids, inv, phi):
+    """The polygons ``p`` (their corner mask ``valid``, distinct corners ``ids`` (sorted), ``inv``,
+    values ``phi``) less those of every base face with a polygon side across which ``phi`` changes by
+    more than ``bound`` times its length (a jump, :attr:`CutField.lipschitz`); the same five arrays."""
+    pv = work.pv[p][:, : valid.shape[1]]
+    ph = np.zeros(valid.shape)
+    ph[valid] = phi[inv]
+    rows = np.arange(len(p))[:, None]
+    nxt = cutpoly._next(work.pn[p])[:, : valid.shape[1]]
+    step = np.abs(ph - ph[rows, nxt])[valid]
+    jump = step > bound * lengths(work.X(pv[valid]), work.X(pv[rows, nxt][valid]))
+    if not jump.any():
+        return p, valid, ids, inv, phi
+    bad = arrays.sorted_unique(work.psrc[p][np.nonzero(valid)[0][jump]])
+    keep = ~arrays.in_sorted(work.psrc[p], bad)
+    p, valid = p[keep], valid[keep]
+    kept, inv = arrays.unique_inverse(pv[keep][valid])
+    return p, valid, kept, inv, phi[np.searchsorted(ids, kept)]
 
 
 def _longest_sides(work, p, ids):

@@ -9,6 +9,9 @@ turn, its crossings of the slab's two levels, in their order along that side. A 
 the side (its two end vertices) and the level, so the polygon on the other side makes the same one.
 Pieces are kept whole, and only triangulated at the end (:func:`best_fans`): splitting a long
 thin slab along a diagonal before the next field cuts it would leave needle-sharp corners there.
+Only a piece whose values do not rise once and fall once around it (a non-linear field on corners
+in line) is triangulated before the cut, and never into flat triangles (corners in line on two of
+its sides leave every fan one, which the cut would cross twice on its one straight side).
 """
 
 from __future__ import annotations

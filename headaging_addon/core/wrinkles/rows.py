@@ -272,11 +272,12 @@ def cross_sections(V, face_verts, face_starts, erosion, line, width, arcs):
     return bottom, crest
 
 
-#: the row field is a signed distance (changes by at most an edge's length along it) except where its
-#: side flips away from the line (where the surface folds under it, as into the eye socket); the arc
-#: length jumps where its closest point does (the concave side of a bend): faces across such jumps
-#: are not cut by that field (:attr:`..refine.cut.CutField.lipschitz`)
-ROW_LIPSCHITZ = 2.0
+#: the row field is a signed distance (changes by at most a side's length along it) except where
+#: its side flips away from the line or it passes from the distance to the line to the distance to
+#: an end's tangent (where the surface bends away under the line, as into the eye socket); the arc
+#: length jumps where its closest point does (the concave side of a bend): the faces where a
+#: polygon side shows such a jump are not cut by that field (:attr:`..refine.cut.CutField.lipschitz`)
+ROW_LIPSCHITZ = 1.5
 ALONG_LIPSCHITZ = 4.0
 
 
@@ -347,9 +348,9 @@ def _merged_levels(fields):
 def cut_defect(plan):
     """ "" when the plan's added triangles are usable, else a short description: a triangle with a
     repeated corner, or a directed edge used twice (an edge in more than two faces, or faces turned
-    against each other). Seen where wide bands of different lines overlap (three forehead lines
-    at widths 0.03 and 0.042 on hm08), so that their rows cross the same sides at nearly the same
-    points."""
+    against each other). The planner's safety net: the cut made such triangles where the bands of
+    different lines overlapped (flat fans of pieces with corners in line, later cut), which it no
+    longer does on the presets or on random crossing lines (tests/core/test_refine_overlap.py)."""
     T = plan.face_verts.reshape(-1, 3) if len(plan.face_verts) else np.zeros((0, 3), np.int64)
     repeated = int(np.count_nonzero((T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])))
     a, b = T.reshape(-1), T[:, [1, 2, 0]].reshape(-1)
