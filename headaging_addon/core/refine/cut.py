@@ -174,9 +174,10 @@ class CutWork:
         p = insert_hanging(self, p)
         valid = np.arange(cutpoly.K)[None, :] < self.pn[p][:, None]
         ids, inv = arrays.unique_inverse(self.pv[p][valid])
-        phi = np.asarray(field.phi(self.X(ids)), np.float64)
+        X = self.X(ids)
+        phi = np.asarray(field.phi(X), np.float64)
         if field.lipschitz is not None:
-            p, valid, ids, inv, phi = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi)
+            p, valid, ids, inv, phi = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
             if not len(p):
                 return
         if field.constrain and len(levels) > 1:
@@ -277,23 +278,22 @@ class CutWork:
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
 
 
-def _without_jumps(work, bound, p, valid, ids, inv, phi):
-    """The polygons ``p`` (their corner mask ``valid``, distinct corners ``ids`` (sorted), ``inv``,
-    values ``phi``) less those of every base face with a polygon side across which ``phi`` changes by
-    more than ``bound`` times its length (a jump, :attr:`CutField.lipschitz`); the same five arrays."""
-    pv = work.pv[p][:, : valid.shape[1]]
-    ph = np.zeros(valid.shape)
-    ph[valid] = phi[inv]
-    rows = np.arange(len(p))[:, None]
-    nxt = cutpoly._next(work.pn[p])[:, : valid.shape[1]]
-    step = np.abs(ph - ph[rows, nxt])[valid]
-    jump = step > bound * lengths(work.X(pv[valid]), work.X(pv[rows, nxt][valid]))
+def _without_jumps(work, bound, p, valid, ids, inv, phi, X):
+    """The polygons ``p`` (their corner mask ``valid``, distinct corners ``ids`` (sorted) at ``X``,
+    ``inv``, values ``phi``) less those of every base face with a polygon side across which ``phi``
+    changes by more than ``bound`` times its length (a jump, :attr:`CutField.lipschitz`); returns
+    ``(p, valid, ids, inv, phi)`` of the rest."""
+    corner = np.zeros(valid.shape, np.int64)
+    corner[valid] = inv
+    after = corner[np.arange(len(p))[:, None], cutpoly._next(work.pn[p])[:, : valid.shape[1]]][valid]
+    here = corner[valid]
+    jump = np.abs(phi[here] - phi[after]) > bound * lengths(X[here], X[after])
     if not jump.any():
         return p, valid, ids, inv, phi
     bad = arrays.sorted_unique(work.psrc[p][np.nonzero(valid)[0][jump]])
     keep = ~arrays.in_sorted(work.psrc[p], bad)
     p, valid = p[keep], valid[keep]
-    kept, inv = arrays.unique_inverse(pv[keep][valid])
+    kept, inv = arrays.unique_inverse(work.pv[p][valid])
     return p, valid, kept, inv, phi[np.searchsorted(ids, kept)]
 
 

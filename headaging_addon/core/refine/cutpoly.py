@@ -163,32 +163,34 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     hi_val = np.where(j < ncut[owner], levels[np.minimum(k_lo[owner] + j, len(levels) - 1)], np.inf)
     P, kp = len(owner), pv.shape[1]
     ids = np.full((P, kp, 3), -1, np.int64)
-    cws = np.zeros((P, kp, 3, 4))
+    # the weights are carried as rows of one table (the corners' weights, then the crossings')
+    table = np.concatenate([pcw.reshape(-1, 4), ccw.reshape(-1, 4)])
+    cols = np.arange(kp)[None, :]
+    wid = np.zeros((P, kp, 3), np.int64)
     phv, pbv = ph[owner], pb[owner]
     keep = valid[owner] & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
     ids[:, :, 0] = np.where(keep, pv[owner], -1)
-    cws[:, :, 0] = pcw[owner]
+    wid[:, :, 0] = owner[:, None] * kp + cols
     rising = pbv > phv
     r = np.arange(P)[:, None]
     for slot, (edge_level, bound) in enumerate(((j - 1, lo_val), (j, hi_val))):
         at = np.clip(edge_level, 0, cid.shape[2] - 1)
-        cols = np.arange(kp)[None, :]
         c_id = cid[owner[:, None], cols, at[:, None]]
-        c_cw = ccw[owner[:, None], cols, at[:, None]]
+        c_w = pcw.shape[0] * kp + (owner[:, None] * kp + cols) * cid.shape[2] + at[:, None]
         # the crossing of this slab boundary on each side, if the side crosses it strictly
         has = valid[owner] & np.isfinite(bound)[:, None]
         has &= (phv >= bound[:, None]) != (pbv >= bound[:, None])
         # along a rising side the lower boundary comes first
         place = np.where(rising, 1 + slot, 2 - slot)
         ids[r, cols, place] = np.where(has, c_id, ids[r, cols, place])
-        cws[r, cols, place] = np.where(has[:, :, None], c_cw, cws[r, cols, place])
+        wid[r, cols, place] = np.where(has, c_w, wid[r, cols, place])
     flat_ids = ids.reshape(P, 3 * kp)
-    flat_cw = cws.reshape(P, 3 * kp, 4)
+    flat_w = wid.reshape(P, 3 * kp)
     ok = flat_ids >= 0
     # a corner that is also the crossing next to it appears twice in a row: keep it once
     rank = np.argsort(~ok, axis=1, kind="stable")
     flat_ids = np.take_along_axis(flat_ids, rank, axis=1)
-    flat_cw = flat_cw[np.arange(P)[:, None], rank]
+    flat_w = np.take_along_axis(flat_w, rank, axis=1)
     ok = flat_ids >= 0
     count = ok.sum(axis=1)
     prev = np.roll(flat_ids, 1, axis=1)
@@ -204,7 +206,7 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     new_v[:, :width] = np.take_along_axis(flat_ids, rank, axis=1)
     new_v[np.arange(K)[None, :] >= count[:, None]] = -1
     new_cw = np.zeros((P, K, 4))
-    new_cw[:, :width] = flat_cw[np.arange(P)[:, None], rank]
+    new_cw[:, :width] = table[np.take_along_axis(flat_w, rank, axis=1)]
     good = (count >= 3) & _has_area(work, new_v, count)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))
