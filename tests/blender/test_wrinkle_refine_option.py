@@ -121,17 +121,13 @@ def test_age_head_refines_the_presets_by_the_chosen_method(fresh_blend):
         ran = report["wrinkle_aging"]["refine"]
         assert report["refine"] == ran["method"]
         assert report["wrinkles"] and all(w["preset"] == "crows_feet" for w in report["wrinkles"])
-        if method == "bisect":
-            assert ran == {"method": "bisect"}
-        else:
-            # the presets' young and old width follow one line: the two cuts leave triangles with a
-            # repeated corner, the cut is refused and bisection runs, said in the report and warnings
-            assert ran == {"method": "bisect", "requested": "aligned"}
-            assert any("aligned refinement refused" in w for w in report["warnings"])
+        # the presets' bands overlap (young and old width of each line, the lines of one eye beside
+        # each other): the cut is usable there, so it runs as asked (no fallback, no warning)
+        assert ran == {"method": method}
+        assert not any("aligned refinement refused" in w for w in report["warnings"])
         age_service.clear_age(head)
         assert len(head.data.vertices) == n
     head.headaging_wrinkles.refine = "ALIGNED"  # None: the Wrinkles panel's setting
-    assert (
-        age_service.prepare_age(head, presets=("crows_feet",))["wrinkle_aging"]["refine"]["requested"]
-        == "aligned"
-    )
+    assert age_service.prepare_age(head, presets=("crows_feet",))["wrinkle_aging"]["refine"] == {
+        "method": "aligned"
+    }

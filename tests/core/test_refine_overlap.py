@@ -137,7 +137,7 @@ def test_presets_on_the_sample_head_are_cut_without_defect_or_fallback(hm08_dir,
     V2 = assert_usable(m, aging)
     # measured 0.356 degrees (0.034 before the faces across a jump of the row field were left out)
     assert smallest_angle(aging.plan, V2) >= 0.2
-    assert aging.plan.n_new_verts < 20_000  # measured 14,600
+    assert aging.plan.n_new_verts < 20_000  # measured 16,174 (the bisection: 107,976)
 
 
 @pytest.mark.parametrize("name", DERIVED)
