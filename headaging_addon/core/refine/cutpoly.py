@@ -9,6 +9,9 @@ turn, its crossings of the slab's two levels, in their order along that side. A 
 the side (its two end vertices) and the level, so the polygon on the other side makes the same one.
 Pieces are kept whole, and only triangulated at the end (:func:`best_fans`): splitting a long
 thin slab along a diagonal before the next field cuts it would leave needle-sharp corners there.
+Only a piece whose values do not rise once and fall once around it (a non-linear field on corners
+in line) is triangulated before the cut, and never into flat triangles (corners in line on two of
+its sides leave every fan one, which the cut would cross twice on its one straight side).
 """
 
 from __future__ import annotations
@@ -18,9 +21,11 @@ from functools import lru_cache
 import numpy as np
 
 from .. import arrays
+from .cutfix import _triangulate
 from .faces import corner_angles
 
 K = 48  # the most corners a piece may have
+FLAT_FAN = 1e-6  # radians: a fan with a smaller angle has a flat triangle (three corners in line)
 
 
 def as_polygons(tv, cw):
@@ -160,32 +165,34 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     hi_val = np.where(j < ncut[owner], levels[np.minimum(k_lo[owner] + j, len(levels) - 1)], np.inf)
     P, kp = len(owner), pv.shape[1]
     ids = np.full((P, kp, 3), -1, np.int64)
-    cws = np.zeros((P, kp, 3, 4))
+    # the weights are carried as rows of one table (the corners' weights, then the crossings')
+    table = np.concatenate([pcw.reshape(-1, 4), ccw.reshape(-1, 4)])
+    cols = np.arange(kp)[None, :]
+    wid = np.zeros((P, kp, 3), np.int64)
     phv, pbv = ph[owner], pb[owner]
     keep = valid[owner] & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
     ids[:, :, 0] = np.where(keep, pv[owner], -1)
-    cws[:, :, 0] = pcw[owner]
+    wid[:, :, 0] = owner[:, None] * kp + cols
     rising = pbv > phv
     r = np.arange(P)[:, None]
     for slot, (edge_level, bound) in enumerate(((j - 1, lo_val), (j, hi_val))):
         at = np.clip(edge_level, 0, cid.shape[2] - 1)
-        cols = np.arange(kp)[None, :]
         c_id = cid[owner[:, None], cols, at[:, None]]
-        c_cw = ccw[owner[:, None], cols, at[:, None]]
+        c_w = pcw.shape[0] * kp + (owner[:, None] * kp + cols) * cid.shape[2] + at[:, None]
         # the crossing of this slab boundary on each side, if the side crosses it strictly
         has = valid[owner] & np.isfinite(bound)[:, None]
         has &= (phv >= bound[:, None]) != (pbv >= bound[:, None])
         # along a rising side the lower boundary comes first
         place = np.where(rising, 1 + slot, 2 - slot)
         ids[r, cols, place] = np.where(has, c_id, ids[r, cols, place])
-        cws[r, cols, place] = np.where(has[:, :, None], c_cw, cws[r, cols, place])
+        wid[r, cols, place] = np.where(has, c_w, wid[r, cols, place])
     flat_ids = ids.reshape(P, 3 * kp)
-    flat_cw = cws.reshape(P, 3 * kp, 4)
+    flat_w = wid.reshape(P, 3 * kp)
     ok = flat_ids >= 0
     # a corner that is also the crossing next to it appears twice in a row: keep it once
     rank = np.argsort(~ok, axis=1, kind="stable")
     flat_ids = np.take_along_axis(flat_ids, rank, axis=1)
-    flat_cw = flat_cw[np.arange(P)[:, None], rank]
+    flat_w = np.take_along_axis(flat_w, rank, axis=1)
     ok = flat_ids >= 0
     count = ok.sum(axis=1)
     prev = np.roll(flat_ids, 1, axis=1)
@@ -201,7 +208,7 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     new_v[:, :width] = np.take_along_axis(flat_ids, rank, axis=1)
     new_v[np.arange(K)[None, :] >= count[:, None]] = -1
     new_cw = np.zeros((P, K, 4))
-    new_cw[:, :width] = flat_cw[np.arange(P)[:, None], rank]
+    new_cw[:, :width] = table[np.take_along_axis(flat_w, rank, axis=1)]
     good = (count >= 3) & _has_area(work, new_v, count)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))
@@ -246,10 +253,24 @@ def edge_roots(work, lo, hi, plo, phi_, level, levels):
     return np.where(worse[side], guess, u)
 
 
+def _no_flat_triangles(P):
+    """(k - 2, 3) corner places of a triangulation of the convex polygon ``P`` (k, 3) with the largest
+    smallest angle and no triangle with its corners on one straight run of sides (corners in line
+    there: every fan of a polygon with such runs on two sides has a flat triangle)."""
+    d = np.roll(P, -1, axis=0) - P  # side j: from corner j to corner j + 1
+    before = np.roll(d, 1, axis=0)
+    turn = np.linalg.norm(np.cross(before, d), axis=1)
+    bend = turn > 1e-9 * np.linalg.norm(before, axis=1) * np.linalg.norm(d, axis=1)
+    side = np.cumsum(bend)  # a side after a bend starts a new run (before the first: the last run)
+    side = np.where(side == 0, side[-1], side)
+    return np.asarray(_triangulate(P, side.tolist()), np.int64)
+
+
 def best_fans(positions, pv, pn, pcw):
     """Triangles of the convex polygons ``pv`` (m, K), ``pn`` corners: for each, the fan from one of its
-    corners whose smallest angle is largest (the first on ties); ``positions(ids) -> (k, 3)``.
-    Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``."""
+    corners whose smallest angle is largest (the first on ties); where every fan has a flat triangle
+    (corners in line on two of its sides, :data:`FLAT_FAN`), :func:`_no_flat_triangles` instead;
+    ``positions(ids) -> (k, 3)``. Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``."""
     tv, tcw, owner = [], [], []
     for k in np.unique(pn).tolist():
         r = np.flatnonzero(pn == k)
@@ -262,8 +283,10 @@ def best_fans(positions, pv, pn, pcw):
         P = positions(pv[r, :k].reshape(-1)).reshape(len(r), k, 3)
         T = P[:, tris.reshape(-1)].reshape(-1, 3, 3)  # each distinct triangle once
         q = corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0))).min(axis=1).reshape(len(r), -1)
-        pick = np.argmax(q[:, which].reshape(len(r), k, k - 2).min(axis=2), axis=1)
-        corners = fans[pick]  # (len(r), k - 2, 3)
+        best = q[:, which].reshape(len(r), k, k - 2).min(axis=2)
+        corners = fans[np.argmax(best, axis=1)]  # (len(r), k - 2, 3)
+        for row in np.flatnonzero(best.max(axis=1) < FLAT_FAN).tolist():
+            corners[row] = _no_flat_triangles(P[row])
         tv.append(np.take_along_axis(pv[r, :k], corners.reshape(len(r), -1), axis=1).reshape(-1, 3))
         tcw.append(pcw[r[:, None], corners.reshape(len(r), -1)].reshape(-1, 3, 4))
         owner.append(np.repeat(r, k - 2))

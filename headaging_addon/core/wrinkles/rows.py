@@ -317,6 +317,15 @@ def cross_sections(V, face_verts, face_starts, erosion, line, width, arcs):
     return bottom, crest
 
 
+#: the row field is a signed distance (changes by at most a side's length along it) except where
+#: its side flips away from the line or it passes from the distance to the line to the distance to
+#: an end's tangent (where the surface bends away under the line, as into the eye socket); the arc
+#: length jumps where its closest point does (the concave side of a bend): the faces where a
+#: polygon side shows such a jump are not cut by that field (:attr:`..refine.cut.CutField.lipschitz`)
+ROW_LIPSCHITZ = 1.5
+ALONG_LIPSCHITZ = 4.0
+
+
 def aligned_plan(surface, lines, smooth, topology):
     """The aligned cut of every wrinkle's band (``lines``: ``(spec, path, line, band verts)``):
     ``(plan, flat, on_row, defect)``. ``flat``: the plan with its new vertices flat (on the rows,
@@ -333,7 +342,10 @@ def aligned_plan(surface, lines, smooth, topology):
         if len(members) > 1:  # one line at several widths: one field with all their rows
             parts = [line_cut_field(surface, lines[i][0], line, path.faces, verts) for i in members]
             rows.levels, rows.snap = _merged_levels(parts)
-        fields += [rows, along_cut_field(s, line, rows, surface)]
+        rows.lipschitz = ROW_LIPSCHITZ
+        along = along_cut_field(s, line, rows, surface)
+        along.lipschitz = ALONG_LIPSCHITZ
+        fields += [rows, along]
     plan, W_flat, snapped = plan_cut_refinement(
         surface.V,
         surface.face_verts,
@@ -394,9 +406,9 @@ def _merged_levels(fields):
 def cut_defect(plan):
     """ "" when the plan's added triangles are usable, else a short description: a triangle with a
     repeated corner, or a directed edge used twice (an edge in more than two faces, or faces turned
-    against each other). Seen where wide bands of different lines overlap (three forehead lines
-    at widths 0.03 and 0.042 on hm08), so that their rows cross the same sides at nearly the same
-    points."""
+    against each other). The planner's safety net: the cut made such triangles where the bands of
+    different lines overlapped (flat fans of pieces with corners in line, later cut), which it no
+    longer does on the presets or on random crossing lines (tests/core/test_refine_overlap.py)."""
     T = plan.face_verts.reshape(-1, 3) if len(plan.face_verts) else np.zeros((0, 3), np.int64)
     repeated = int(np.count_nonzero((T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])))
     a, b = T.reshape(-1), T[:, [1, 2, 0]].reshape(-1)
