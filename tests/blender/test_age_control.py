@@ -386,11 +386,14 @@ def _crease_profile(bpy, head, line_name, years):
     bins = np.linspace(0.0, 2.5 * item.width, 51)
     which = np.digitize(dist[middle], bins) - 1
     height = np.linalg.norm(moved[middle], axis=1)
-    profile = np.array([height[which == i].max(initial=0.0) for i in range(50)])
-    centre = 0.5 * (bins[1:] + bins[:-1])
+    filled = np.bincount(which, minlength=50)[:50] > 0  # the aligned cut leaves bins between rows empty
+    profile = np.array([height[which == i].max() for i in np.flatnonzero(filled)])
+    centre = (0.5 * (bins[1:] + bins[:-1]))[filled]
     k = int(profile.argmax())
-    outer = centre[k:][profile[k:] < 0.5 * profile[k]]
-    return profile[k], centre[k], outer[0]
+    j = k + int(np.flatnonzero(profile[k:] < 0.5 * profile[k])[0])  # first sample below half depth
+    # the mesh is linear between two samples: where it falls to half depth
+    u = (profile[j - 1] - 0.5 * profile[k]) / (profile[j - 1] - profile[j])
+    return profile[k], centre[k], centre[j - 1] + u * (centre[j] - centre[j - 1])
 
 
 def test_crease_widens_with_age_and_deepens_on_schedule(fresh_blend, head, prepared):
