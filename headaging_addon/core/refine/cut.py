@@ -108,12 +108,12 @@ class CutWork:
         self.tv, self.tsrc = np.zeros((0, 3), i64), np.zeros(0, i64)
         self.tcw, self.alive = np.zeros((0, 3, 4)), np.zeros(0, bool)
         self.tinit = np.zeros(0, i64)  # the initial triangle each one lies in (-1: a transition face)
-        K = cutpoly.K
+        W = 3  # storage width: widened to the widest polygon so far (at most cutpoly.K corners)
         self.polys = Columns(
-            pv=((K,), i64),
+            pv=((W,), i64),
             pn=((), i64),
             psrc=((), i64),
-            pcw=((K, 4), float),
+            pcw=((W, 4), float),
             pinit=((), i64),
             palive=((), bool),
         )
@@ -172,7 +172,7 @@ class CutWork:
         if not len(p) or not len(levels):
             return
         p = insert_hanging(self, p)
-        valid = np.arange(cutpoly.K)[None, :] < self.pn[p][:, None]
+        valid = np.arange(self.pv.shape[1])[None, :] < self.pn[p][:, None]
         ids, inv = arrays.unique_inverse(self.pv[p][valid])
         X = self.X(ids)
         phi = np.asarray(field.phi(X), np.float64)
@@ -208,6 +208,18 @@ class CutWork:
     palive = property(lambda self: self.polys.view("palive"))
 
     def append_polygons(self, pv, pn, src, pcw, pinit):
+        """Append polygons ``pv`` (m, w >= max(pn)) with weights ``pcw`` (m, w, 4); the storage is as
+        wide as the widest polygon so far (-1 and zero weights past each one's corners)."""
+        w, have = int(pn.max(initial=3)), self.polys.pv.shape[1]
+        pv, pcw = pv[:, :w], pcw[:, :w]
+        if w > have:
+            self.polys.widen("pv", w, -1)
+            self.polys.widen("pcw", w, 0.0)
+            have = w
+        if pv.shape[1] < have:
+            pad = have - pv.shape[1]
+            pv = np.concatenate([pv, np.full((len(pn), pad), -1, np.int64)], axis=1)
+            pcw = np.concatenate([pcw, np.zeros((len(pn), pad, 4))], axis=1)
         self.polys.append(pv=pv, pn=pn, psrc=src, pcw=pcw, pinit=pinit, palive=np.ones(len(pn), bool))
 
     def triangulate(self):
@@ -288,7 +300,7 @@ def _without_jumps(work, bound, p, valid, ids, inv, phi, X):
     ``(p, valid, ids, inv, phi)`` of the rest."""
     corner = np.zeros(valid.shape, np.int64)
     corner[valid] = inv
-    after = corner[np.arange(len(p))[:, None], cutpoly._next(work.pn[p])[:, : valid.shape[1]]][valid]
+    after = corner[np.arange(len(p))[:, None], cutpoly._next(work.pn[p], valid.shape[1])][valid]
     here = corner[valid]
     jump = np.abs(phi[here] - phi[after]) > bound * lengths(X[here], X[after])
     if not jump.any():

@@ -106,7 +106,7 @@ def insert_hanging(work, p):
     pn, pv, pcw, src = work.pn[p], work.pv[p], work.pcw[p], work.psrc[p]
     nxt = _next(pn)
     rows = np.arange(len(p))[:, None]
-    valid = np.arange(K)[None, :] < pn[:, None]
+    valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
     info, need = [], np.zeros(len(p), bool)
     for i in range(int(pn.max())):
         use = valid[:, i]

@@ -1,8 +1,9 @@
 """The slab cut of :mod:`.cut` on convex polygons: every field cuts the pieces the earlier ones left.
 
 The working set holds convex polygons (at first the initial triangles), each inside one initial
-triangle: ``pv`` (m, K) vertex ids (-1 past ``pn``), ``psrc`` base face, ``pcw`` (m, K, 4) each
-corner's weights over that face's corners, ``pinit`` the initial triangle. A field cuts a polygon
+triangle: ``pv`` (m, w) vertex ids (-1 past ``pn``; w the most corners so far, at most K), ``psrc``
+base face, ``pcw`` (m, w, 4) each corner's weights over that face's corners, ``pinit`` the initial
+triangle. A field cuts a polygon
 whose values span some of its levels into the slabs between consecutive levels: a slab's corners are
 the polygon's corners with values in the slab (ends included) and, on each side of the polygon in
 turn, its crossings of the slab's two levels, in their order along that side. A crossing belongs to
@@ -30,16 +31,14 @@ FLAT_FAN = 1e-6  # radians: a fan with a smaller angle has a flat triangle (thre
 
 def as_polygons(tv, cw):
     """Triangles (t, 3) with corner weights (t, 3, 4) as polygon arrays ``(pv, pn, pcw)``."""
-    pv = np.full((len(tv), K), -1, np.int64)
-    pv[:, :3] = tv
-    pcw = np.zeros((len(tv), K, 4))
-    pcw[:, :3] = cw
-    return pv, np.full(len(tv), 3, np.int64), pcw
+    return np.asarray(tv, np.int64), np.full(len(tv), 3, np.int64), np.asarray(cw, np.float64)
 
 
-def _next(pn):
-    """(m, K) the slot after each slot of polygons with ``pn`` corners (cyclic)."""
-    nxt = np.arange(1, K + 1)[None, :].repeat(len(pn), axis=0)  # (the slots past pn: unused)
+def _next(pn, width=None):
+    """(m, width) the slot after each slot of polygons with ``pn`` corners (cyclic; ``width`` by
+    default the most corners)."""
+    width = int(pn.max(initial=3)) if width is None else width
+    nxt = np.arange(1, width + 1)[None, :].repeat(len(pn), axis=0)  # (the slots past pn: unused)
     nxt[nxt >= pn[:, None]] = 0
     return nxt
 
@@ -79,7 +78,7 @@ def _as_triangles(work, p, ph):
     for q in range(len(p)):
         for i in range(int(pn[q])):
             value[int(work.pv[p[q], i])] = ph[q, i]
-    out = np.full((len(tv), K), np.nan)
+    out = np.full((len(tv), ph.shape[1]), np.nan)
     out[:, :3] = np.vectorize(value.__getitem__)(tv)
     return np.arange(first, len(work.pn)), out
 
@@ -91,7 +90,7 @@ def cut_polygons(work, field, levels, p, ph):
         rows, values = _as_triangles(work, p[odd], ph[odd])
         p, ph = np.concatenate([p[~odd], rows]), np.concatenate([ph[~odd], values])
     pn = work.pn[p]
-    valid = np.arange(K)[None, :] < pn[:, None]
+    valid = np.arange(ph.shape[1])[None, :] < pn[:, None]
     mn = np.where(valid, ph, np.inf).min(axis=1)
     mx = np.where(valid, ph, -np.inf).max(axis=1)
     # a value equal to a level counts as above it (a corner on a line is the crossing there)
@@ -204,11 +203,11 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
         raise ValueError("a piece of the cut has more corners than the working arrays hold")
     width = int(count.max())
     rank = np.argsort(~ok, axis=1, kind="stable")[:, :width]
-    new_v = np.full((P, K), -1, np.int64)
-    new_v[:, :width] = np.take_along_axis(flat_ids, rank, axis=1)
-    new_v[np.arange(K)[None, :] >= count[:, None]] = -1
-    new_cw = np.zeros((P, K, 4))
-    new_cw[:, :width] = table[np.take_along_axis(flat_w, rank, axis=1)]
+    new_v = np.take_along_axis(flat_ids, rank, axis=1)
+    past = np.arange(width)[None, :] >= count[:, None]
+    new_v[past] = -1
+    new_cw = table[np.take_along_axis(flat_w, rank, axis=1)]
+    new_cw[past] = 0.0
     good = (count >= 3) & _has_area(work, new_v, count)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))

@@ -144,6 +144,16 @@ class Columns:
     def view(self, name):
         return getattr(self, name)[: self.size]
 
+    def widen(self, name, width, fill):
+        """Widen the 2-D or 3-D column ``name`` to ``width`` entries per row; new entries hold ``fill``."""
+        old = getattr(self, name)
+        grown = np.empty((len(old), width) + old.shape[2:], old.dtype)
+        grown[: self.size, : old.shape[1]] = old[: self.size]
+        grown[: self.size, old.shape[1] :] = fill
+        setattr(self, name, grown)
+        shape, dtype, default = self._spec[name]
+        self._spec[name] = ((width,) + shape[1:], dtype, default)
+
 
 class EdgeTable(Columns):
     """The bisection's edges: ``v`` (lo, hi), ``tri`` (up to two triangles, -1 = none), ``len``,
