@@ -163,51 +163,45 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     lo_val = np.where(j > 0, levels[np.maximum(k_lo[owner] + j - 1, 0)], -np.inf)
     hi_val = np.where(j < ncut[owner], levels[np.minimum(k_lo[owner] + j, len(levels) - 1)], np.inf)
     P, kp = len(owner), pv.shape[1]
-    ids = np.full((P, kp, 3), -1, np.int64)
     # the weights are carried as rows of one table (the corners' weights, then the crossings')
     table = np.concatenate([pcw.reshape(-1, 4), ccw.reshape(-1, 4)])
     cols = np.arange(kp)[None, :]
-    wid = np.zeros((P, kp, 3), np.int64)
+    corner_row = owner[:, None] * kp + cols
     phv, pbv = ph[owner], pb[owner]
-    keep = valid[owner] & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
-    ids[:, :, 0] = np.where(keep, pv[owner], -1)
-    wid[:, :, 0] = owner[:, None] * kp + cols
+    vo = valid[owner]
+    keep = vo & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
     rising = pbv > phv
-    r = np.arange(P)[:, None]
-    for slot, (edge_level, bound) in enumerate(((j - 1, lo_val), (j, hi_val))):
-        at = np.clip(edge_level, 0, cid.shape[2] - 1)
-        c_id = cid[owner[:, None], cols, at[:, None]]
-        c_w = pcw.shape[0] * kp + (owner[:, None] * kp + cols) * cid.shape[2] + at[:, None]
+    cross = []  # per slab boundary (lower, upper): each side's crossing (-1: none) and its weights' row
+    for edge_level, bound in ((j - 1, lo_val), (j, hi_val)):
+        at = np.clip(edge_level, 0, cid.shape[2] - 1)[:, None]
         # the crossing of this slab boundary on each side, if the side crosses it strictly
-        has = valid[owner] & np.isfinite(bound)[:, None]
+        has = vo & np.isfinite(bound)[:, None]
         has &= (phv >= bound[:, None]) != (pbv >= bound[:, None])
-        # along a rising side the lower boundary comes first
-        place = np.where(rising, 1 + slot, 2 - slot)
-        ids[r, cols, place] = np.where(has, c_id, ids[r, cols, place])
-        wid[r, cols, place] = np.where(has, c_w, wid[r, cols, place])
-    flat_ids = ids.reshape(P, 3 * kp)
-    flat_w = wid.reshape(P, 3 * kp)
-    ok = flat_ids >= 0
+        row = pcw.shape[0] * kp + corner_row * cid.shape[2] + at
+        cross.append((np.where(has, cid[owner[:, None], cols, at], -1), row))
+    (id_lo, w_lo), (id_hi, w_hi) = cross
+    # per side: its first corner, then its crossings (along a rising side the lower boundary first)
+    ids = np.stack(
+        [np.where(keep, pv[owner], -1), np.where(rising, id_lo, id_hi), np.where(rising, id_hi, id_lo)], axis=2
+    ).reshape(P, 3 * kp)
+    wid = np.stack([corner_row, np.where(rising, w_lo, w_hi), np.where(rising, w_hi, w_lo)], axis=2)
+    rows, flat = np.nonzero(ids >= 0)  # row by row, in order around each piece
+    count = np.bincount(rows, minlength=P)
+    seq = ids[rows, flat]
     # a corner that is also the crossing next to it appears twice in a row: keep it once
-    rank = np.argsort(~ok, axis=1, kind="stable")
-    flat_ids = np.take_along_axis(flat_ids, rank, axis=1)
-    flat_w = np.take_along_axis(flat_w, rank, axis=1)
-    ok = flat_ids >= 0
-    count = ok.sum(axis=1)
-    prev = np.roll(flat_ids, 1, axis=1)
-    prev[:, 0] = flat_ids[np.arange(P), np.maximum(count - 1, 0)]
-    ok &= flat_ids != prev
-    ok[:, 0] |= count == 1
-    count = ok.sum(axis=1)
+    k = np.arange(len(rows))
+    prev = np.where(k > (np.cumsum(count) - count)[rows], k - 1, (np.cumsum(count) - 1)[rows])
+    once = (seq != seq[prev]) | (count[rows] == 1)
+    rows, flat, seq = rows[once], flat[once], seq[once]
+    count = np.bincount(rows, minlength=P)
     if count.max() > K:
         raise ValueError("a piece of the cut has more corners than the working arrays hold")
     width = int(count.max())
-    rank = np.argsort(~ok, axis=1, kind="stable")[:, :width]
-    new_v = np.take_along_axis(flat_ids, rank, axis=1)
-    past = np.arange(width)[None, :] >= count[:, None]
-    new_v[past] = -1
-    new_cw = table[np.take_along_axis(flat_w, rank, axis=1)]
-    new_cw[past] = 0.0
+    slot = np.arange(len(rows)) - (np.cumsum(count) - count)[rows]
+    new_v = np.full((P, width), -1, np.int64)
+    new_v[rows, slot] = seq
+    new_cw = np.zeros((P, width, 4))
+    new_cw[rows, slot] = table[wid.reshape(P, 3 * kp)[rows, flat]]
     good = (count >= 3) & _has_area(work, new_v, count)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))
