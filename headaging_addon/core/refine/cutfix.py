@@ -17,12 +17,26 @@ from .tables import _SHIFT, edge_keys
 from .weights import csr_matrix, vertex_weights
 
 
+class CarrierTable(tuple):
+    """``(keys, parameters, ids)`` of the new vertices on base edges, sorted by (key, parameter), with
+    the search arrays of :func:`_inside` made once: ``distinct`` (d,) sorted keys and ``comp`` (k,)
+    each point's key rank plus half its parameter (sorted, as parameters lie in [0, 1])."""
+
+    def __new__(cls, keys, s, ids):
+        table = super().__new__(cls, (keys, s, ids))
+        step = keys[1:] != keys[:-1]
+        table.distinct = keys[np.r_[True, step]] if len(keys) else keys
+        table.comp = np.r_[0, np.cumsum(step)] + 0.5 * s if len(keys) else s
+        return table
+
+
 def _carrier_table(work):
-    """Sorted carrier keys, parameters and ids of the new vertices lying on base edges."""
+    """Sorted carrier keys, parameters and ids of the new vertices lying on base edges (a
+    :class:`CarrierTable`)."""
     on = np.flatnonzero(work.carrier[:, 0] >= 0)
     key = (work.carrier[on, 0] << _SHIFT) | work.carrier[on, 1]
     order = np.lexsort((work.cs[on], key))
-    return key[order], work.cs[on][order], on[order] + work.n
+    return CarrierTable(key[order], work.cs[on][order], on[order] + work.n)
 
 
 def _edge_carriers(work, p, q, src, cwp, cwq):
@@ -41,20 +55,21 @@ def _edge_carriers(work, p, q, src, cwp, cwq):
         key[edge] = edge_keys(p[edge], q[edge])
         sp[edge] = (p[edge] > q[edge]).astype(float)
         sq[edge] = 1.0 - sp[edge]
+    ckey = (work.carrier[:, 0] << _SHIFT) | work.carrier[:, 1]  # per new vertex (-1: none)
     for a, b, sa, sb, ab, bb in ((p, q, sp, sq, pb, qb), (q, p, sq, sp, qb, pb)):
         r = np.flatnonzero(~ab)
-        ca = work.carrier[a[r] - n]
-        ok = ca[:, 0] >= 0
+        ja = a[r] - n
+        ka = ckey[ja]
+        lo_a = work.carrier[ja, 0]
         # the other end: the same carrier, or one of its two base vertices
         other_new = ~bb[r]
-        cb = np.where(other_new[:, None], work.carrier[np.where(other_new, b[r] - n, 0)], -1)
-        same_new = other_new & np.all(cb == ca, axis=1)
-        at_lo = ~other_new & (b[r] == ca[:, 0])
-        at_hi = ~other_new & (b[r] == ca[:, 1])
-        good = ok & (same_new | at_lo | at_hi)
+        same_new = other_new & (ckey[np.where(other_new, b[r] - n, 0)] == ka)
+        at_lo = ~other_new & (b[r] == lo_a)
+        at_hi = ~other_new & (b[r] == work.carrier[ja, 1])
+        good = (lo_a >= 0) & (same_new | at_lo | at_hi)
         rr = r[good]
-        key[rr] = (ca[good, 0] << _SHIFT) | ca[good, 1]
-        sa[rr] = work.cs[a[rr] - n]
+        key[rr] = ka[good]
+        sa[rr] = work.cs[ja[good]]
         sb[rr] = np.where(
             same_new[good], work.cs[np.where(same_new[good], b[rr] - n, 0)], at_hi[good].astype(float)
         )
@@ -64,17 +79,15 @@ def _edge_carriers(work, p, q, src, cwp, cwq):
 def _inside(table, key, s0, s1):
     """How many carrier points lie on ``key`` strictly between ``s0`` and ``s1`` (either order).
 
-    Vectorised: the table is sorted by (key, parameter) and parameters lie in [0, 1], so
-    ``rank(key) + parameter / 2`` orders it whole and one search per bound counts each range."""
-    keys, s, _ = table
-    if not len(keys):
+    Vectorised: the table (a :class:`CarrierTable`) is sorted by (key, parameter) and parameters lie
+    in [0, 1], so ``rank(key) + parameter / 2`` orders it whole and one search per bound counts each
+    range."""
+    if not len(table[0]):
         return np.zeros(len(key), np.int64)
     lo, hi = np.minimum(s0, s1), np.maximum(s0, s1)
-    rank_t = np.r_[0, np.cumsum(keys[1:] != keys[:-1])]
-    distinct = keys[np.r_[True, keys[1:] != keys[:-1]]]
+    distinct, comp = table.distinct, table.comp
     rank = np.minimum(np.searchsorted(distinct, key), len(distinct) - 1)
     found = (distinct[rank] == key) & (key >= 0)
-    comp = rank_t + 0.5 * s
     count = np.searchsorted(comp, rank + 0.5 * hi, side="left") - np.searchsorted(
         comp, rank + 0.5 * lo, side="right"
     )
