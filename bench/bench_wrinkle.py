@@ -39,9 +39,14 @@ triangle measured once, the line's nearest points tracked through the root searc
 line reusing the smoothing's projection tables, fewer numpy calls in the cut across the line and
 the corner weights): 50k 127-128 ms against 32 (3.9-4.0x), 1M 125 against 32 (3.8x), forehead 64
 against 67 (the cut now the faster); the 10 wrinkles of the Apply Aging head (68k vertices, core
-plan only) 460 against 253 ms (base 559). What is left is mostly in the polygon cut itself
-(working arrays 48 corners wide where 3-5 are used, the slabs compacted by argsorts), the
-transition ring and the two fields' root searches (7 evaluations of the line field per crossing).
+plan only) 460 against 253 ms (base 559). With the rows mirrored beyond the crest (3279 new vertices
+on 50k) a second round (byte-identical plans: working polygons stored only as wide as the widest,
+slabs compacted with one nonzero and bincounts instead of two argsorts, carrier sides compared by one
+key per vertex and the carrier table's search arrays made once) took the aligned plan alone from
+about 138 to 101 ms CPU on 50k and 137 to 98 on 1M (best runs, the two trees' runs taken in turn);
+in this bench, busy machine, 1M 140 -> 122 ms CPU against the bisection's 36-39 (3.9x -> 3.2x),
+forehead 73 -> 64 ms. What is left is spread: the two fields' root searches (7 evaluations of the
+line field per crossing), the transition ring, the fans and flips.
 """
 
 from __future__ import annotations

@@ -182,7 +182,8 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     (id_lo, w_lo), (id_hi, w_hi) = cross
     # per side: its first corner, then its crossings (along a rising side the lower boundary first)
     ids = np.stack(
-        [np.where(keep, pv[owner], -1), np.where(rising, id_lo, id_hi), np.where(rising, id_hi, id_lo)], axis=2
+        [np.where(keep, pv[owner], -1), np.where(rising, id_lo, id_hi), np.where(rising, id_hi, id_lo)],
+        axis=2,
     ).reshape(P, 3 * kp)
     wid = np.stack([corner_row, np.where(rising, w_lo, w_hi), np.where(rising, w_hi, w_lo)], axis=2)
     rows, flat = np.nonzero(ids >= 0)  # row by row, in order around each piece
