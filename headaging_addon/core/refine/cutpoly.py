@@ -1,8 +1,9 @@
 """The slab cut of :mod:`.cut` on convex polygons: every field cuts the pieces the earlier ones left.
 
 The working set holds convex polygons (at first the initial triangles), each inside one initial
-triangle: ``pv`` (m, K) vertex ids (-1 past ``pn``), ``psrc`` base face, ``pcw`` (m, K, 4) each
-corner's weights over that face's corners, ``pinit`` the initial triangle. A field cuts a polygon
+triangle: ``pv`` (m, w) vertex ids (-1 past ``pn``; w the most corners so far, at most K), ``psrc``
+base face, ``pcw`` (m, w, 4) each corner's weights over that face's corners, ``pinit`` the initial
+triangle. A field cuts a polygon
 whose values span some of its levels into the slabs between consecutive levels: a slab's corners are
 the polygon's corners with values in the slab (ends included) and, on each side of the polygon in
 turn, its crossings of the slab's two levels, in their order along that side. A crossing belongs to
@@ -30,16 +31,14 @@ FLAT_FAN = 1e-6  # radians: a fan with a smaller angle has a flat triangle (thre
 
 def as_polygons(tv, cw):
     """Triangles (t, 3) with corner weights (t, 3, 4) as polygon arrays ``(pv, pn, pcw)``."""
-    pv = np.full((len(tv), K), -1, np.int64)
-    pv[:, :3] = tv
-    pcw = np.zeros((len(tv), K, 4))
-    pcw[:, :3] = cw
-    return pv, np.full(len(tv), 3, np.int64), pcw
+    return np.asarray(tv, np.int64), np.full(len(tv), 3, np.int64), np.asarray(cw, np.float64)
 
 
-def _next(pn):
-    """(m, K) the slot after each slot of polygons with ``pn`` corners (cyclic)."""
-    nxt = np.arange(1, K + 1)[None, :].repeat(len(pn), axis=0)  # (the slots past pn: unused)
+def _next(pn, width=None):
+    """(m, width) the slot after each slot of polygons with ``pn`` corners (cyclic; ``width`` by
+    default the most corners)."""
+    width = int(pn.max(initial=3)) if width is None else width
+    nxt = np.arange(1, width + 1)[None, :].repeat(len(pn), axis=0)  # (the slots past pn: unused)
     nxt[nxt >= pn[:, None]] = 0
     return nxt
 
@@ -79,7 +78,7 @@ def _as_triangles(work, p, ph):
     for q in range(len(p)):
         for i in range(int(pn[q])):
             value[int(work.pv[p[q], i])] = ph[q, i]
-    out = np.full((len(tv), K), np.nan)
+    out = np.full((len(tv), ph.shape[1]), np.nan)
     out[:, :3] = np.vectorize(value.__getitem__)(tv)
     return np.arange(first, len(work.pn)), out
 
@@ -91,7 +90,7 @@ def cut_polygons(work, field, levels, p, ph):
         rows, values = _as_triangles(work, p[odd], ph[odd])
         p, ph = np.concatenate([p[~odd], rows]), np.concatenate([ph[~odd], values])
     pn = work.pn[p]
-    valid = np.arange(K)[None, :] < pn[:, None]
+    valid = np.arange(ph.shape[1])[None, :] < pn[:, None]
     mn = np.where(valid, ph, np.inf).min(axis=1)
     mx = np.where(valid, ph, -np.inf).max(axis=1)
     # a value equal to a level counts as above it (a corner on a line is the crossing there)
@@ -164,51 +163,46 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     lo_val = np.where(j > 0, levels[np.maximum(k_lo[owner] + j - 1, 0)], -np.inf)
     hi_val = np.where(j < ncut[owner], levels[np.minimum(k_lo[owner] + j, len(levels) - 1)], np.inf)
     P, kp = len(owner), pv.shape[1]
-    ids = np.full((P, kp, 3), -1, np.int64)
     # the weights are carried as rows of one table (the corners' weights, then the crossings')
     table = np.concatenate([pcw.reshape(-1, 4), ccw.reshape(-1, 4)])
     cols = np.arange(kp)[None, :]
-    wid = np.zeros((P, kp, 3), np.int64)
+    corner_row = owner[:, None] * kp + cols
     phv, pbv = ph[owner], pb[owner]
-    keep = valid[owner] & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
-    ids[:, :, 0] = np.where(keep, pv[owner], -1)
-    wid[:, :, 0] = owner[:, None] * kp + cols
+    vo = valid[owner]
+    keep = vo & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
     rising = pbv > phv
-    r = np.arange(P)[:, None]
-    for slot, (edge_level, bound) in enumerate(((j - 1, lo_val), (j, hi_val))):
-        at = np.clip(edge_level, 0, cid.shape[2] - 1)
-        c_id = cid[owner[:, None], cols, at[:, None]]
-        c_w = pcw.shape[0] * kp + (owner[:, None] * kp + cols) * cid.shape[2] + at[:, None]
+    cross = []  # per slab boundary (lower, upper): each side's crossing (-1: none) and its weights' row
+    for edge_level, bound in ((j - 1, lo_val), (j, hi_val)):
+        at = np.clip(edge_level, 0, cid.shape[2] - 1)[:, None]
         # the crossing of this slab boundary on each side, if the side crosses it strictly
-        has = valid[owner] & np.isfinite(bound)[:, None]
+        has = vo & np.isfinite(bound)[:, None]
         has &= (phv >= bound[:, None]) != (pbv >= bound[:, None])
-        # along a rising side the lower boundary comes first
-        place = np.where(rising, 1 + slot, 2 - slot)
-        ids[r, cols, place] = np.where(has, c_id, ids[r, cols, place])
-        wid[r, cols, place] = np.where(has, c_w, wid[r, cols, place])
-    flat_ids = ids.reshape(P, 3 * kp)
-    flat_w = wid.reshape(P, 3 * kp)
-    ok = flat_ids >= 0
+        row = pcw.shape[0] * kp + corner_row * cid.shape[2] + at
+        cross.append((np.where(has, cid[owner[:, None], cols, at], -1), row))
+    (id_lo, w_lo), (id_hi, w_hi) = cross
+    # per side: its first corner, then its crossings (along a rising side the lower boundary first)
+    ids = np.stack(
+        [np.where(keep, pv[owner], -1), np.where(rising, id_lo, id_hi), np.where(rising, id_hi, id_lo)],
+        axis=2,
+    ).reshape(P, 3 * kp)
+    wid = np.stack([corner_row, np.where(rising, w_lo, w_hi), np.where(rising, w_hi, w_lo)], axis=2)
+    rows, flat = np.nonzero(ids >= 0)  # row by row, in order around each piece
+    count = np.bincount(rows, minlength=P)
+    seq = ids[rows, flat]
     # a corner that is also the crossing next to it appears twice in a row: keep it once
-    rank = np.argsort(~ok, axis=1, kind="stable")
-    flat_ids = np.take_along_axis(flat_ids, rank, axis=1)
-    flat_w = np.take_along_axis(flat_w, rank, axis=1)
-    ok = flat_ids >= 0
-    count = ok.sum(axis=1)
-    prev = np.roll(flat_ids, 1, axis=1)
-    prev[:, 0] = flat_ids[np.arange(P), np.maximum(count - 1, 0)]
-    ok &= flat_ids != prev
-    ok[:, 0] |= count == 1
-    count = ok.sum(axis=1)
+    k = np.arange(len(rows))
+    prev = np.where(k > (np.cumsum(count) - count)[rows], k - 1, (np.cumsum(count) - 1)[rows])
+    once = (seq != seq[prev]) | (count[rows] == 1)
+    rows, flat, seq = rows[once], flat[once], seq[once]
+    count = np.bincount(rows, minlength=P)
     if count.max() > K:
         raise ValueError("a piece of the cut has more corners than the working arrays hold")
     width = int(count.max())
-    rank = np.argsort(~ok, axis=1, kind="stable")[:, :width]
-    new_v = np.full((P, K), -1, np.int64)
-    new_v[:, :width] = np.take_along_axis(flat_ids, rank, axis=1)
-    new_v[np.arange(K)[None, :] >= count[:, None]] = -1
-    new_cw = np.zeros((P, K, 4))
-    new_cw[:, :width] = table[np.take_along_axis(flat_w, rank, axis=1)]
+    slot = np.arange(len(rows)) - (np.cumsum(count) - count)[rows]
+    new_v = np.full((P, width), -1, np.int64)
+    new_v[rows, slot] = seq
+    new_cw = np.zeros((P, width, 4))
+    new_cw[rows, slot] = table[wid.reshape(P, 3 * kp)[rows, flat]]
     good = (count >= 3) & _has_area(work, new_v, count)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))
