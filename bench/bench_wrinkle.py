@@ -202,12 +202,12 @@ def main():
             f"{r['refine_prep'] * per_m:.3f} s/M)"
         )
         print(
-            f"      one wrinkle {1e3 * r['one']:.1f} ms, CPU {1e3 * r['one_cpu']:.1f} ms (band {r['band']} vertices, {r['visited']} visited, "
+            f"      one wrinkle, bisection {1e3 * r['one']:.1f} ms, CPU {1e3 * r['one_cpu']:.1f} ms (band {r['band']} vertices, {r['visited']} visited, "
             f"{r['added']} added; stages ms: {stages})"
         )
         print(
             f"      method='aligned' in the same run: {1e3 * r['aligned']:.1f} ms, CPU {1e3 * r['aligned_cpu']:.1f} ms, "
-            f"{r['aligned_added']} added, against the bisection (default) {1e3 * r['one']:.1f} ms, {r['added']} added "
+            f"{r['aligned_added']} added, against the bisection (the earlier default) {1e3 * r['one']:.1f} ms, {r['added']} added "
             f"(aligned {r['one'] / r['aligned']:.2f}x as fast, CPU {r['one_cpu'] / r['aligned_cpu']:.2f}x; "
             f"{r['aligned_added'] / max(r['added'], 1):.2f}x the vertices)"
         )
