@@ -159,14 +159,16 @@ def test_time_and_memory_limits_stop_one_job_and_not_the_batch(tmp_path):
     assert report["jobs"][0]["info"]["vertices"] == report["jobs"][2]["info"]["vertices"] == 4280
     assert not (tmp_path / "out" / "slow.blend").exists()
 
+    # peaks measured without a limit (bpy 5.0 / 4.5): info 282 / 276 MiB, age 406 / 400 MiB (the
+    # aligned cut's head is smaller than bisection's, which peaked above 420)
     jobs[1] = age_job(tmp_path / "out" / "big.blend")
     code, report, _ = batch(
-        tmp_path, write_manifest(tmp_path, jobs), "--workers", "1", "--memory-limit", "420"
+        tmp_path, write_manifest(tmp_path, jobs), "--workers", "1", "--memory-limit", "340"
     )
     assert code == 1 and report["failed"] == [1], report["jobs"]
     big = report["jobs"][1]
-    assert big["failure"] == "memory" and "over the limit of 420 MiB" in big["error"]
-    assert all(report["jobs"][i]["peak_memory_mb"] < 420 for i in (0, 2))
+    assert big["failure"] == "memory" and "over the limit of 340 MiB" in big["error"]
+    assert all(report["jobs"][i]["peak_memory_mb"] < 340 for i in (0, 2))
 
 
 def test_an_existing_cluster_started_with_dask_scheduler_and_dask_worker(tmp_path):
