@@ -29,6 +29,7 @@ FOREHEAD = [[-0.423, 7.94, 1.263], [0.0, 8.0, 1.395], [0.423, 7.94, 1.263]]
 SPEC = dict(name="forehead", points=FOREHEAD, depth=0.006, width=0.03, taper=0.15)
 ZONES = {"groove": (0.0, 0.3), "outer slope": (0.3, 1.0), "beside": (1.0, 1.6)}
 _CACHE = {}
+_HEAD = {}
 
 
 def angle_normals(V, fv, fs):
@@ -46,11 +47,17 @@ def angle_normals(V, fv, fs):
     )
     w = FN[face] * np.arccos(np.clip(cos, -1.0, 1.0))[:, None]
     N = np.stack([np.bincount(fv, w[:, k], minlength=len(V)) for k in range(3)], axis=1)
-    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    return cmesh.unit(N)
 
 
-def _unit(X):
-    return X / np.maximum(np.linalg.norm(X, axis=-1, keepdims=True), 1e-300)
+def sample_head(hm08_dir):
+    """The hm08 head, its Blender shading normals and its surface, read and prepared once:
+    ``(mesh, N (n, 3), SurfaceMesh)``."""
+    if "head" not in _HEAD:
+        m = read_obj(hm08_dir / "head_skin.obj")
+        N = angle_normals(m.V, m.face_verts, m.face_starts)
+        _HEAD["head"] = m, N, prepare_surface(m.V, m.face_verts, m.face_starts)
+    return _HEAD["head"]
 
 
 def shading_errors(spec, line, aging, V, fv, fs, N, V_eval):
@@ -74,10 +81,10 @@ def shading_errors(spec, line, aging, V, fv, fs, N, V_eval):
     d, _, arc, _ = line.closest(X)
     keep = (d < 1.6 * spec.width) & (arc > 0.2 * line.length) & (arc < 0.8 * line.length)
     X = X[keep]
-    n0 = _unit(np.einsum("sb,tbc->tsc", bary, N0[T]).reshape(-1, 3)[keep])
-    shade = _unit(np.einsum("sb,tbc->tsc", bary, Ns[T]).reshape(-1, 3)[keep])
+    n0 = cmesh.unit(np.einsum("sb,tbc->tsc", bary, N0[T]).reshape(-1, 3)[keep])
+    shade = cmesh.unit(np.einsum("sb,tbc->tsc", bary, Ns[T]).reshape(-1, 3)[keep])
     # the erosion's gradient in the tangent plane of n0, by central differences
-    u = _unit(np.cross(n0, np.where(np.abs(n0[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
+    u = cmesh.unit(np.cross(n0, np.where(np.abs(n0[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
     v = np.cross(n0, u)
     h = 0.005 * spec.width
     grad = np.zeros_like(X)
@@ -85,7 +92,7 @@ def shading_errors(spec, line, aging, V, fv, fs, N, V_eval):
         ep = spec.erosion(X + h * axis, n0, line)
         em = spec.erosion(X - h * axis, n0, line)
         grad += ((ep - em) / (2 * h))[:, None] * axis
-    expected = _unit(n0 - grad)
+    expected = cmesh.unit(n0 - grad)
     err = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", shade, expected), -1.0, 1.0)))
     return d[keep] / spec.width, err
 
@@ -114,9 +121,7 @@ def _measure(m, N, surf, method, **settings):
 @pytest.fixture
 def measured(hm08_dir):
     if not _CACHE:
-        m = read_obj(hm08_dir / "head_skin.obj")
-        N = angle_normals(m.V, m.face_verts, m.face_starts)
-        surf = prepare_surface(m.V, m.face_verts, m.face_starts)
+        m, N, surf = sample_head(hm08_dir)
         for method in ("aligned", "bisect"):
             _CACHE[method] = _measure(m, N, surf, method)
         _CACHE["bisect fine"] = _measure(m, N, surf, "bisect", resolution=2.0)

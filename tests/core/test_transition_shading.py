@@ -17,12 +17,10 @@ displacement.
 import numpy as np
 import pytest
 
-from headaging_addon.core.objfile import read_obj
 from headaging_addon.core.refine import plan as refine
-from headaging_addon.core.surface import prepare_surface
 from headaging_addon.core.wrinkles.plan import WrinkleSpec, displacement_normals, plan_wrinkle_aging
 
-from .test_crease_shading import SPEC, angle_normals
+from .test_crease_shading import SPEC, sample_head
 
 _CACHE = {}
 
@@ -52,9 +50,7 @@ def rim_tilt(plan, flat_plan, V, N):
 @pytest.fixture
 def measured(hm08_dir):
     if not _CACHE:
-        m = read_obj(hm08_dir / "head_skin.obj")
-        N = angle_normals(m.V, m.face_verts, m.face_starts)
-        surf = prepare_surface(m.V, m.face_verts, m.face_starts)
+        m, N, surf = sample_head(hm08_dir)
         spec = WrinkleSpec(**SPEC)
         for method in ("aligned", "bisect"):
             plans = [
