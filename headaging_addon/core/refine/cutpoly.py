@@ -74,12 +74,11 @@ def _as_triangles(work, p, ph):
     work.palive[p] = False
     first = len(work.pn)
     work.append_polygons(pv, tn, work.psrc[p][owner], pcw, work.pinit[p][owner])
-    value = {}
-    for q in range(len(p)):
-        for i in range(int(pn[q])):
-            value[int(work.pv[p[q], i])] = ph[q, i]
+    valid = np.arange(ph.shape[1])[None, :] < pn[:, None]
+    ids, vals = work.pv[p][:, : ph.shape[1]][valid], ph[valid]  # a corner's value is its vertex's
+    order = np.argsort(ids, kind="stable")
     out = np.full((len(tv), ph.shape[1]), np.nan)
-    out[:, :3] = np.vectorize(value.__getitem__)(tv)
+    out[:, :3] = vals[order][np.searchsorted(ids[order], tv)]
     return np.arange(first, len(work.pn)), out
 
 
