@@ -13,6 +13,10 @@ the add-on enabled, the persistent ``load_post`` handler registered here:
 - gives each such object the custom property (with its UI range), carrying over the stored age
   (25 years, the old default, when none was stored).
 
+It also marks *Age Head*'s old-width entries of the wrinkle list, which earlier versions told
+apart by name alone (``<line> wide``, in a preset group, with the same vertices as ``<line>``):
+their ``old_width_of`` is set to the young entry's name, as *Age Head* now does.
+
 Linked data (from another .blend) is not editable and is left as it is: migrate the library
 file itself. Nothing runs at import; :func:`migrate_file` can also be called by hand.
 """
@@ -20,6 +24,7 @@ file itself. Nothing runs at import; :func:`migrate_file` can also be called by 
 import bpy
 from bpy.app.handlers import persistent
 
+from ..core.wrinkles.presets import PresetWrinkle
 from .properties import age as age_props
 
 OLD_PATH = "headaging_age.years"
@@ -109,18 +114,36 @@ def _move_fcurves(obj):
     return moved
 
 
+def _mark_old_width_entries(obj):
+    """Set ``old_width_of`` on ``obj``'s unmarked *Age Head* old-width entries; returns how many."""
+    from .services.age import PRESET_GROUP_PREFIX
+
+    items = getattr(obj, "headaging_wrinkles", None)
+    items = items.items if items is not None else ()
+    marked = 0
+    for w in items:
+        young = items.get(w.name.removesuffix(PresetWrinkle.WIDE_SUFFIX))
+        if w.old_width_of or young is None or young == w or not w.group.startswith(PRESET_GROUP_PREFIX):
+            continue
+        if [p.vertex for p in w.points] == [p.vertex for p in young.points]:
+            w.old_width_of = young.name
+            marked += 1
+    return marked
+
+
 def migrate_file():
     """Migrate every local object of the open file (see the module notes).
 
-    Returns ``{"objects": [names], "drivers": n, "fcurves": n}``; all empty/zero when the file
-    needed nothing.
+    Returns ``{"objects": [names], "drivers": n, "fcurves": n, "old_width_entries": n}``; all
+    empty/zero when the file needed nothing.
     """
     objects = set()
     drivers = _retarget_drivers(objects)
-    fcurves = 0
+    fcurves = marked = 0
     for obj in bpy.data.objects:
         if obj.library is not None:
             continue
+        marked += _mark_old_width_entries(obj) if obj.type == "MESH" else 0
         moved = _move_fcurves(obj)
         if moved:
             objects.add(obj)
@@ -133,7 +156,7 @@ def migrate_file():
             age_props.write_years(obj, age_props.DEFAULT_YEARS if stored is None else stored)
         obj.update_tag()
     names = sorted(o.name for o in objects)
-    return {"objects": names, "drivers": drivers, "fcurves": fcurves}
+    return {"objects": names, "drivers": drivers, "fcurves": fcurves, "old_width_entries": marked}
 
 
 @persistent

@@ -404,6 +404,10 @@ def test_crease_widens_with_age_and_deepens_on_schedule(fresh_blend, head, prepa
 
     row = next(w for w in prepared[1]["wrinkles"] if w["preset"] == "forehead")
     assert row["width_old"] > row["width"] and row["shape_key_wide"] in head.data.shape_keys.key_blocks
+    items = head.headaging_wrinkles.items
+    assert {w.name: w.old_width_of for w in items if w.old_width_of} == {
+        r["name"] + " wide": r["name"] for r in prepared[1]["wrinkles"] if "shape_key_wide" in r
+    }  # Age Head marks each line's old-width entry
     measured = {}
     for years in (50.0, 85.0):
         crest, at, half = _crease_profile(fresh_blend, head, row["name"], years)

@@ -334,7 +334,12 @@ def test_keyframed_earlier_file_is_migrated_on_load(fresh_blend, earlier, aged, 
         want = expected(aged[1], years)
         for block in head.data.shape_keys.key_blocks[1:]:
             assert block.value == pytest.approx(want[block.name], abs=2e-3), (block.name, years)
-    assert migrate.migrate_file() == {"objects": [], "drivers": 0, "fcurves": 0}  # nothing left to do
+    assert migrate.migrate_file() == {
+        "objects": [],
+        "drivers": 0,
+        "fcurves": 0,
+        "old_width_entries": 0,
+    }  # nothing left to do
     migrated = tmp_path / "migrated.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(migrated))
     plain = run_plain(migrated, tmp_path, ages=(45,))

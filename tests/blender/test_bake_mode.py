@@ -171,8 +171,10 @@ def _height_pixels(bpy, report):
 
 
 def test_maps_bake_each_age_head_line_once_at_its_young_width(fresh_blend, tmp_path):
-    """Age Head keeps a line at two widths (``<name>`` and ``<name> wide``); the maps take the
-    young one alone, so a line baked with its twin gives the same height map as without it."""
+    """Age Head keeps a line at two widths, the old-width entry naming the young one in
+    ``old_width_of``; the maps take the young one alone, so a line baked with its twin gives the same
+    height map as without it, whatever the twin is called. A wider copy that is not marked is a
+    wrinkle of its own, even under the name Age Head would give a twin."""
     from headaging_addon.blender.services import maps as ms
     from headaging_addon.blender.services import wrinkles as ws
 
@@ -184,13 +186,41 @@ def test_maps_bake_each_age_head_line_once_at_its_young_width(fresh_blend, tmp_p
     w = head.headaging_wrinkles.items["forehead 2"]
     vertices = [p.vertex for p in w.points]
     V = np.array([tuple(p.co) for p in w.points])
-    ws.add_wrinkle(head, V, vertices=vertices, name="forehead 2 wide", depth=w.depth, width=1.5 * w.width)
+    twin = dict(vertices=vertices, depth=w.depth, width=1.5 * w.width, old_width_of="forehead 2")
+    ws.add_wrinkle(head, V, name="forehead 2 old shape", **twin)  # renamed by the user: still a twin
     both = ms.apply_maps(head, size=256, pack=True)
     assert [r["name"] for r in both["wrinkles"]] == ["forehead 2"]
     assert np.array_equal(_height_pixels(bpy, both), young)
     ms.clear_maps(head)
-    # a wider copy under another name is a wrinkle of its own: it changes the maps
-    ws.add_wrinkle(head, V, vertices=vertices, name="forehead 2 wider", depth=w.depth, width=1.5 * w.width)
+    ws.remove_wrinkle(head)
+    ws.add_wrinkle(head, V, vertices=vertices, name="forehead 2 wide", depth=w.depth, width=1.5 * w.width)
     third = ms.apply_maps(head, size=256, pack=True)
     assert len(third["wrinkles"]) == 2
     assert not np.array_equal(_height_pixels(bpy, third), young)
+
+
+def test_earlier_files_old_width_entries_are_marked_on_load(fresh_blend, tmp_path):
+    """A file from a version that told Age Head's old-width entries by name alone (``<line> wide``
+    in a preset group, the young line's vertices) gets ``old_width_of`` set when it is opened; an
+    entry of that name with other vertices, or outside a preset group, is left alone."""
+    from headaging_addon.blender.services import wrinkles as ws
+
+    bpy = fresh_blend
+    head, path = _head_with_wrinkles(bpy, tmp_path, ("forehead 2",))
+    w = head.headaging_wrinkles.items["forehead 2"]
+    w.group = "preset forehead 2"
+    vertices = [p.vertex for p in w.points]
+    V = np.array([tuple(p.co) for p in w.points])
+    kw = dict(depth=w.depth, width=1.5 * w.width)
+    ws.add_wrinkle(head, V, vertices=vertices, name="forehead 2 wide", group="preset forehead 2 wide", **kw)
+    ws.add_wrinkle(head, V, vertices=vertices, name="x", group="preset x", **kw)
+    ws.add_wrinkle(head, V, vertices=vertices, name="x wide", group="preset x wide", **kw)
+    head.headaging_wrinkles.items["x wide"].points[0].vertex = vertices[1]  # another line
+    ws.add_wrinkle(head, V, vertices=vertices, name="y", **kw)
+    ws.add_wrinkle(head, V, vertices=vertices, name="y wide", **kw)  # not a preset: the user's own
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    items = bpy.data.objects["Head"].headaging_wrinkles.items
+    assert {i.name: i.old_width_of for i in items} == {
+        "forehead 2": "", "forehead 2 wide": "forehead 2", "x": "", "x wide": "", "y": "", "y wide": "",
+    }  # fmt: skip

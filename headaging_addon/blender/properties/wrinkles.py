@@ -84,6 +84,14 @@ class HEADAGING_PG_wrinkle(bpy.types.PropertyGroup):
         "Length over which the depth fades to zero towards each end of the wrinkle",
     )
     points: CollectionProperty(type=HEADAGING_PG_wrinkle_point)
+    old_width_of: StringProperty(
+        name="Old Width Of",
+        default="",
+        description=(
+            "Set by Age Head: the entry whose line this one draws at its old width (their two shape "
+            "keys blend as the age grows); Bake as Maps keeps that young entry alone. Empty otherwise"
+        ),
+    )
 
 
 class HEADAGING_PG_wrinkles(bpy.types.PropertyGroup):

@@ -195,10 +195,9 @@ def _apply_presets(obj, report, progress, refine, attempts=6):
             if item is None or not exc.safe_depth:
                 raise
             depth = 0.9 * exc.safe_depth
-            line = exc.wrinkle.removesuffix(wp.PresetWrinkle.WIDE_SUFFIX)
-            for name in (line, line + wp.PresetWrinkle.WIDE_SUFFIX):
-                twin = obj.headaging_wrinkles.items.get(name)
-                if twin is not None and twin.group.startswith(PRESET_GROUP_PREFIX):
+            line = item.old_width_of or item.name
+            for twin in obj.headaging_wrinkles.items:
+                if line in (twin.name, twin.old_width_of) and twin.group.startswith(PRESET_GROUP_PREFIX):
                     twin.depth = min(twin.depth, depth)
             report["depth_reduced"][exc.wrinkle] = item.depth
             report["warnings"].append(
@@ -255,11 +254,11 @@ def _wrinkle_step(obj, sex, seed, presets, landmarks, report, schedule, progress
         f"wrinkle preset {k} skipped: {why}" for k, why in report["presets_skipped"].items()
     ]
     for w in wrinkles:
-        shapes = [(w.name, w.width)] + ([(w.wide_name, w.width_old)] if w.grows else [])
-        for name, width in shapes:
+        shapes = [(w.name, w.width, "")] + ([(w.wide_name, w.width_old, w.name)] if w.grows else [])
+        for name, width, young in shapes:
             ws.add_wrinkle(
                 obj, V[w.vertices], vertices=w.vertices, name=name, group=PRESET_GROUP_PREFIX + name,
-                depth=w.depth, width=width, taper=w.taper,
+                depth=w.depth, width=width, taper=w.taper, old_width_of=young,
             )  # fmt: skip
     report["wrinkles"] = []
     if not wrinkles:

@@ -73,23 +73,17 @@ def specs_from_entries(entries):
     return out
 
 
-def one_width_per_line(specs):
-    """``specs`` without the old-width twins *Age Head* adds (``<name> wide``, the same line as
-    ``<name>`` at its old width). The maps combine wrinkles by the largest displacement, so both
-    widths of one line at full depth would give a narrow groove with wide shoulders; the maps keep
-    the young width, as ``bake --years`` does."""
+def one_width_per_line(obj, specs):
+    """``specs`` (dicts of ``obj``'s list entries) without the old-width twins *Age Head* adds (an
+    entry whose ``old_width_of`` names another entry: the same line at its old width). The maps
+    combine wrinkles by the largest displacement, so both widths of one line at full depth would
+    give a narrow groove with wide shoulders; the maps keep the young width, as ``bake --years``
+    does."""
+    from . import wrinkles as ws
 
-    def controls(s):
-        return s["vertices"] if s.get("vertices") is not None else s.get("points")
-
-    by_name = {s["name"]: controls(s) for s in specs}
-    suffix = wp.PresetWrinkle.WIDE_SUFFIX
-
-    def twin(s):
-        young = s["name"][: -len(suffix)] if s["name"].endswith(suffix) else None
-        return young in by_name and np.array_equal(by_name[young], controls(s))
-
-    return [s for s in specs if not twin(s)]
+    names = {s["name"] for s in specs}
+    twins = ws.old_width_twins(obj)
+    return [s for s in specs if twins.get(s["name"]) not in names]
 
 
 def head_landmarks(obj, mesh, landmarks=None):
@@ -280,7 +274,7 @@ def apply_maps(
         if _output(mat) is None:
             raise HeadagingError(f"material {mat.name!r} has no active Material Output")
     specs = one_width_per_line(
-        [s.to_dict() for s in ws.wrinkle_specs(obj, meshio.get_positions(base_mesh(obj)))]
+        obj, [s.to_dict() for s in ws.wrinkle_specs(obj, meshio.get_positions(base_mesh(obj)))]
     )
     maps, uv_name = bake_object(obj, specs, size=size, margin=margin, uv=uv, progress=progress)
     if has_maps(obj):

@@ -41,7 +41,17 @@ def _unique_name(items, stem):
 
 
 def add_wrinkle(
-    obj, points, *, vertices=None, name="", depth=None, width=None, taper=None, enabled=True, group=""
+    obj,
+    points,
+    *,
+    vertices=None,
+    name="",
+    depth=None,
+    width=None,
+    taper=None,
+    enabled=True,
+    group="",
+    old_width_of="",
 ):
     """Append a wrinkle to ``obj``'s list and make it active; returns the new list item.
 
@@ -49,6 +59,8 @@ def add_wrinkle(
     vertices: optional (p,) vertex indices the points were picked on (hints, see ``blender.properties.wrinkles``).
     depth, width, taper: object units; ``None`` takes :func:`default_lengths`.
     group: the shape key the wrinkle goes into (:func:`group_key_name`).
+    old_width_of: the entry whose line this one is at its old width (*Age Head*'s second shape of a
+    line that widens with age; see :func:`old_width_twins`).
     """
     check_mesh_object(obj)
     wl = obj.headaging_wrinkles
@@ -62,6 +74,7 @@ def add_wrinkle(
     item.name = name
     item.enabled = bool(enabled)
     item.group = str(group)
+    item.old_width_of = str(old_width_of)
     item.depth = defaults["depth"] if depth is None else float(depth)
     item.width = defaults["width"] if width is None else float(width)
     item.taper = defaults["taper"] if taper is None else float(taper)
@@ -71,6 +84,13 @@ def add_wrinkle(
         point.vertex = max(hint, -1)
     wl.active_index = len(wl.items) - 1
     return item
+
+
+def old_width_twins(obj):
+    """``{name: young name}`` of ``obj``'s list entries that draw another entry's line at its old
+    width (set by *Age Head*), for those whose young entry is still in the list."""
+    items = obj.headaging_wrinkles.items
+    return {w.name: w.old_width_of for w in items if w.old_width_of and w.old_width_of in items}
 
 
 def selected_vertices_in_order(obj):

@@ -72,6 +72,7 @@ from .wrinkle_list import (  # noqa: F401 (the wrinkle list: part of the service
     default_lengths,
     head_shape,
     move_wrinkle,
+    old_width_twins,
     remove_wrinkle,
     selected_vertices_in_order,
     set_wrinkles_from_spec,

@@ -41,6 +41,8 @@ class HEADAGING_PT_wrinkles(SubPanel, bpy.types.Panel):
             col.prop(item, "width")
             col.prop(item, "taper")
             col.prop(item, "group")
+            if item.old_width_of:
+                col.label(text=f"Old width of {item.old_width_of}", icon="LINKED")
 
         layout.separator()
         layout.prop(wl, "remesh")
