@@ -27,8 +27,9 @@ giving (k,) values at (k, 3) positions; ``levels``: sorted; ``snap``: per level,
    (:func:`.cutpoly.cut_polygons`). A crossing of side ``lo-hi`` (vertex ids, lo < hi) at a
    level is one new vertex, made once per side and level, so both polygons of a side share it
    (conforming, no T-junction). For a constraining field it sits where ``phi`` reaches the level
-   (regula falsi on the side, ``ROOT_STEPS`` steps; sides across a jump of ``phi`` and sides whose
-   roots would leave the levels' order keep the linear guesses), else at the linear guess.
+   (solved by the field where it offers a ``roots`` method, exactly for the row field, else by regula
+   falsi on the side, ``ROOT_STEPS`` steps; sides across a jump of ``phi`` and sides whose roots
+   would leave the levels' order keep the linear guesses), else at the linear guess.
 
 Then every polygon is fanned from the corner that gives the largest smallest angle (where every
 fan has a flat triangle, corners in line on two of its sides, the triangulation of
@@ -229,23 +230,21 @@ class CutWork:
         self._append_tris(tv, self.psrc[p][owner], tcw, self.pinit[p][owner])
 
     def _root(self, lo, hi, c, plo, phi_):
-        """Where ``phi`` reaches ``c`` on the segments lo-hi: (k,) fractions from lo (Illinois regula
-        falsi from the linear guess, ``ROOT_STEPS`` steps; the ends' values bracket the level)."""
+        """Where ``phi`` reaches ``c`` on the segments lo-hi: ``(u, err)``, (k,) fractions from lo and
+        ``|phi - c|`` there (the ends' values bracket the level). A field with a ``roots`` method
+        solves its own (the row field: exactly, :mod:`..wrinkles.rowroots`); the crossings it does
+        not find, and those of other fields, by Illinois regula falsi from the linear guess
+        (``ROOT_STEPS`` steps)."""
         A = self.X(lo)
         D = self.X(hi) - A
-        follow = getattr(self._phi, "follow", None)  # a field may evaluate moving points faster
-        phi = follow() if follow is not None else self._phi
-        a, b = np.zeros(len(lo)), np.ones(len(lo))
         fa, fb = plo - c, phi_ - c
-        u = a - fa * (b - a) / (fb - fa)
-        for _ in range(ROOT_STEPS):
-            f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
-            left = np.sign(f) == np.sign(fa)
-            # replace the end on the root's side; halve the value kept at the other (Illinois)
-            a, fa, fb = np.where(left, u, a), np.where(left, f, fa), np.where(left, 0.5 * fb, fb)
-            b, fb, fa = np.where(left, b, u), np.where(left, fb, f), np.where(left, fa, 0.5 * fa)
-            u = np.clip(a - fa * (b - a) / np.where(fb != fa, fb - fa, 1.0), a, b)
-        f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
+        roots = getattr(self._phi, "roots", None)
+        if roots is None:
+            return regula_falsi(self._phi, A, D, c, fa, fb)
+        u, f, found = roots(A, D, c, -fa / (fb - fa))
+        rest = np.flatnonzero(~found)
+        if len(rest):
+            u[rest], f[rest] = regula_falsi(self._phi, A[rest], D[rest], c[rest], fa[rest], fb[rest])
         return u, np.abs(f)
 
     def new_vertices(self, lo, hi, level, u_of, src, cwlo, cwhi):
@@ -291,6 +290,25 @@ class CutWork:
         self.cs = np.concatenate([self.cs, cs])
         self.face = np.concatenate([self.face, src])
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
+
+
+def regula_falsi(field, A, D, c, fa, fb):
+    """Where ``field`` reaches ``c`` (k,) on the segments ``A + u D`` (A, D (k, 3)), the values at
+    their ends minus ``c`` being ``fa`` and ``fb`` (opposite signs): ``(u (k,), |field - c|)`` after
+    ``ROOT_STEPS`` steps of Illinois regula falsi from the linear guess."""
+    follow = getattr(field, "follow", None)  # a field may evaluate moving points faster
+    phi = follow() if follow is not None else field
+    a, b = np.zeros(len(A)), np.ones(len(A))
+    u = a - fa * (b - a) / (fb - fa)
+    for _ in range(ROOT_STEPS):
+        f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
+        left = np.sign(f) == np.sign(fa)
+        # replace the end on the root's side; halve the value kept at the other (Illinois)
+        a, fa, fb = np.where(left, u, a), np.where(left, f, fa), np.where(left, 0.5 * fb, fb)
+        b, fb, fa = np.where(left, b, u), np.where(left, fb, f), np.where(left, fa, 0.5 * fa)
+        u = np.clip(a - fa * (b - a) / np.where(fb != fa, fb - fa, 1.0), a, b)
+    f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
+    return u, np.abs(f)
 
 
 def _without_jumps(work, bound, p, valid, ids, inv, phi, X):

@@ -166,6 +166,12 @@ class Polyline:
         evenly sampled lines (the wrinkle lines are resampled evenly). ``near`` (q, 3): those 3
         nearest points (ids, nearest first) when the caller knows them (:class:`NearestTracker`).
         """
+        return self.closest_of_segments(*self.nearest(X, near))
+
+    def nearest(self, X, near=None):
+        """For points ``X`` (q, 3) (``near`` as in :meth:`closest`): ``(s (q,), u (q,), d2 (q,))``,
+        the segment holding the closest point, its parameter along it in [0, 1] and the squared
+        distance (the parts :meth:`closest` is made of)."""
         X = np.asarray(X, dtype=np.float64)
         q, m = len(X), len(self.P)
         k = min(3, m)
@@ -181,10 +187,13 @@ class Polyline:
         g = [x[j] - u * dj[j] for j in range(3)]
         d2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
         flat = np.arange(0, q * 2 * k, 2 * k) + np.argmin(d2, axis=1)
-        s, ub = np.take(cand, flat), np.take(u, flat)
+        return np.take(cand, flat), np.take(u, flat), np.take(d2, flat)
+
+    def closest_of_segments(self, s, ub, d2):
+        """:meth:`closest` from the parts :meth:`nearest` gives."""
         foot = np.take(self.P, s, axis=0) + ub[:, None] * np.take(self.seg, s, axis=0)
         tangent = np.take(self._tangent, s, axis=0)
-        return np.sqrt(np.take(d2, flat)), foot, np.take(self.cum, s) + ub * np.take(self.seglen, s), tangent
+        return np.sqrt(d2), foot, np.take(self.cum, s) + ub * np.take(self.seglen, s), tangent
 
     def tracker(self):
         """A :class:`NearestTracker` of this line (for points that move a little between calls)."""

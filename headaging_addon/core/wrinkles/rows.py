@@ -39,6 +39,7 @@ from ..refine.cut import CutField, plan_cut_refinement
 from . import erosion as _e
 from . import path as _path
 from .projector import _project
+from .rowroots import line_roots
 
 ROW_TOLERANCE = 0.04
 SNAP_CRITICAL = 0.03
@@ -188,9 +189,22 @@ class LineField:
         track = self.line.tracker()
         return lambda X: self._values(X, track(X))
 
+    def roots(self, A, D, c, u):
+        """Where the field reaches ``c`` (k,) on the segments ``A + u D`` (A, D (k, 3)), from the
+        fractions ``u`` (k,): ``(u, f, found)``, solved exactly on the line's pieces
+        (:func:`.rowroots.line_roots`)."""
+        return line_roots(self, A, D, c, u)
+
     def _values(self, X, near=None):
+        return self.evaluate(X, near)[0]
+
+    def evaluate(self, X, near=None):
+        """``(values (k,), parts)``: the field at ``X`` (k, 3) and the piece of the line it comes
+        from there, ``parts = (s, ub, end, seg)`` (:meth:`.erosion.Polyline.nearest`'s segment and
+        parameter, whether beyond an end, the segment whose normal tells the side)."""
         line = self.line
-        d, foot, arc, tangent = line.closest(X, near)
+        s, ub, d2 = line.nearest(X, near)
+        d, foot, arc, tangent = line.closest_of_segments(s, ub, d2)
         seg = np.clip(np.searchsorted(line.cum, arc, side="right") - 1, 0, len(line.seglen) - 1)
         N = self.seg_normal[seg]
         off = X - foot
@@ -201,7 +215,7 @@ class LineField:
             lat /= np.maximum(np.linalg.norm(lat, axis=1), 1e-300)[:, None]
             d = d.copy()
             d[end] = np.abs(np.einsum("ij,ij->i", lat, off[end]))
-        return np.where(side >= 0, d, -d)
+        return np.where(side >= 0, d, -d), (s, ub, end, seg)
 
 
 def _along(D, t):
