@@ -259,14 +259,18 @@ class CutWork:
         rep = order[first]
         base = self.n + len(self.pos)
         labels = self.labels
-        for g, (x, y, k) in enumerate(zip(lo[rep].tolist(), hi[rep].tolist(), level[rep].tolist())):
-            lab = ()
-            if x in labels and y in labels:  # on a line through both ends: on it too
-                lab = tuple(z for z in labels[x] if z in labels[y])
-            if self._constrain:
-                lab += ((self._batch, k),)
-            if lab:
-                labels[base + g] = lab
+        own = {}  # a constraining field's crossing lies on its level line
+        if self._constrain:
+            b = self._batch
+            own = dict(zip(range(base, base + len(rep)), [((b, k),) for k in level[rep].tolist()]))
+        get = labels.get
+        for g, (x, y) in enumerate(zip(lo[rep].tolist(), hi[rep].tolist())):
+            lx, ly = get(x), get(y)
+            if lx is not None and ly is not None:  # on a line through both ends: on it too
+                lab = tuple(z for z in lx if z in ly)
+                if lab:
+                    own[base + g] = lab + own.get(base + g, ())
+        labels.update(own)
         u = u_of(rep)
         self._add_vertices(rep, lo, hi, u, src, cwlo, cwhi)
         out, u_row = np.empty(len(lo), np.int64), np.empty(len(lo))

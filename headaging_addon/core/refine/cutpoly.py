@@ -219,11 +219,13 @@ def _has_area(work, pv, pn):
         return ok
     width = int(pn[r].max())
     ids = np.where(pv[r, :width] >= 0, pv[r, :width], pv[r, :1])
-    X = work.X(ids.reshape(-1)).reshape(len(r), width, 3)
-    d = X - X[:, :1]
-    area = np.cross(d[:, :-1], d[:, 1:]).sum(axis=1)  # (the padding repeats corner 0: adds nothing)
-    size = np.max(np.abs(d), axis=(1, 2))
-    ok[r] = np.linalg.norm(area, axis=1) > 1e-9 * size * size
+    X = work.X(ids.T.reshape(-1)).reshape(width, len(r), 3)  # (corner, polygon, xyz)
+    x, y, z = (X[:, :, j] - X[:1, :, j] for j in range(3))
+    # the cross products of consecutive corners' offsets from corner 0, summed over the corners
+    # (the padding repeats corner 0: adds nothing)
+    area = [(a[:-1] * b[1:] - b[:-1] * a[1:]).sum(axis=0) for a, b in ((y, z), (z, x), (x, y))]
+    size = np.maximum(np.maximum(np.abs(x).max(axis=0), np.abs(y).max(axis=0)), np.abs(z).max(axis=0))
+    ok[r] = np.sqrt(area[0] * area[0] + area[1] * area[1] + area[2] * area[2]) > 1e-9 * size * size
     return ok
 
 
