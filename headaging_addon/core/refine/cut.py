@@ -263,13 +263,14 @@ class CutWork:
         if self._constrain:
             b = self._batch
             own = dict(zip(range(base, base + len(rep)), [((b, k),) for k in level[rep].tolist()]))
-        get = labels.get
-        for g, (x, y) in enumerate(zip(lo[rep].tolist(), hi[rep].tolist())):
-            lx, ly = get(x), get(y)
-            if lx is not None and ly is not None:  # on a line through both ends: on it too
-                lab = tuple(z for z in lx if z in ly)
-                if lab:
-                    own[base + g] = lab + own.get(base + g, ())
+        has = np.zeros(base, bool)  # the vertices on some line
+        has[np.fromiter(labels, np.int64, len(labels))] = True
+        both = np.flatnonzero(has[lo[rep]] & has[hi[rep]])
+        for g, x, y in zip(both.tolist(), lo[rep[both]].tolist(), hi[rep[both]].tolist()):
+            ly = labels[y]  # on a line through both ends: on it too
+            lab = tuple(z for z in labels[x] if z in ly)
+            if lab:
+                own[base + g] = lab + own.get(base + g, ())
         labels.update(own)
         u = u_of(rep)
         self._add_vertices(rep, lo, hi, u, src, cwlo, cwhi)
