@@ -178,14 +178,16 @@ class CutWork:
         X = self.X(ids)
         phi = np.asarray(field.phi(X), np.float64)
         if field.lipschitz is not None:
-            p, valid, ids, inv, phi = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
+            p, valid, ids, inv, phi, X = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
             if not len(p):
                 return
         if field.constrain and len(levels) > 1:
             gaps = np.diff(levels)
-            phi = slide_onto(self, ids, phi, levels, np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps]))
+            slid = slide_onto(self, ids, phi, levels, np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps]))
+            moved = np.flatnonzero(slid != phi)  # (these vertices moved onto a level)
+            phi, X[moved] = slid, self.X(ids[moved])
         before = phi
-        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, ids))
+        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, ids, X))
         if field.constrain:
             moved = np.flatnonzero(phi != before)
             self.snapped[self._batch] = (ids[moved], phi[moved])
@@ -320,32 +322,34 @@ def _without_jumps(work, bound, p, valid, ids, inv, phi, X):
     """The polygons ``p`` (their corner mask ``valid``, distinct corners ``ids`` (sorted) at ``X``,
     ``inv``, values ``phi``) less those of every base face with a polygon side across which ``phi``
     changes by more than ``bound`` times its length (a jump, :attr:`CutField.lipschitz`); returns
-    ``(p, valid, ids, inv, phi)`` of the rest."""
+    ``(p, valid, ids, inv, phi, X)`` of the rest."""
     corner = np.zeros(valid.shape, np.int64)
     corner[valid] = inv
     after = corner[np.arange(len(p))[:, None], cutpoly._next(work.pn[p], valid.shape[1])][valid]
     here = corner[valid]
     jump = np.abs(phi[here] - phi[after]) > bound * lengths(X[here], X[after])
     if not jump.any():
-        return p, valid, ids, inv, phi
+        return p, valid, ids, inv, phi, X
     bad = arrays.sorted_unique(work.psrc[p][np.nonzero(valid)[0][jump]])
     keep = ~arrays.in_sorted(work.psrc[p], bad)
     p, valid = p[keep], valid[keep]
     kept, inv = arrays.unique_inverse(work.pv[p][valid])
-    return p, valid, kept, inv, phi[np.searchsorted(ids, kept)]
+    at = np.searchsorted(ids, kept)
+    return p, valid, kept, inv, phi[at], X[at]
 
 
-def _longest_sides(work, p, ids):
-    """(len(ids),) the longest side of the polygons ``p`` at each of their corners ``ids`` (sorted)."""
+def _longest_sides(work, p, ids, X):
+    """(len(ids),) the longest side of the polygons ``p`` at each of their corners ``ids`` (sorted,
+    at ``X``)."""
     pv, pn = work.pv[p], work.pn[p]
     k = np.arange(pv.shape[1])[None, :]
     valid = k < pn[:, None]
     nxt = np.take_along_axis(pv, np.where(k + 1 < pn[:, None], k + 1, 0), axis=1)[valid]
-    a = pv[valid]
-    length = np.linalg.norm(work.X(a) - work.X(nxt), axis=1)
+    at_a, at_b = np.searchsorted(ids, pv[valid]), np.searchsorted(ids, nxt)
+    length = np.linalg.norm(X[at_a] - X[at_b], axis=1)
     h = np.zeros(len(ids))
-    np.maximum.at(h, np.searchsorted(ids, a), length)
-    np.maximum.at(h, np.searchsorted(ids, nxt), length)
+    np.maximum.at(h, at_a, length)
+    np.maximum.at(h, at_b, length)
     return h
 
 
