@@ -144,18 +144,21 @@ def cut_polygons(work, field, levels, p, ph):
     ids_all[on_end], cw_all[on_end] = end_id[on_end], end_cw[on_end]
     ids, cw, q, i, level = ids_all, cw_all, q_all, i_all, level_all
     width = int(ncut.max())
+    # per polygon, side and level from its lowest: the crossing's vertex and its row in cw
     cid = np.full((len(p), kp, width + 1), -1, np.int64)
-    ccw = np.zeros((len(p), kp, width + 1, 4))
+    crow = np.zeros((len(p), kp, width + 1), np.int64)
     rel = level - k_lo[q]
-    inside = (rel >= 0) & (rel < width + 1)
+    inside = np.flatnonzero((rel >= 0) & (rel < width + 1))
     cid[q[inside], i[inside], rel[inside]] = ids[inside]
-    ccw[q[inside], i[inside], rel[inside]] = cw[inside]
-    _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw)
+    crow[q[inside], i[inside], rel[inside]] = inside
+    _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, crow, cw)
     return p
 
 
-def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
-    """Replace the polygons ``p`` by their slabs (see the module notes)."""
+def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, crow, cw):
+    """Replace the polygons ``p`` by their slabs (see the module notes); ``cid`` (m, kp, c) the
+    crossing on each side at each level from the polygon's lowest (-1: none), ``cw[crow]`` its
+    corner weights."""
     npc = ncut + 1
     owner = np.repeat(np.arange(len(p)), npc)
     j = arrays.ranges(np.zeros(len(p), np.int64), npc)
@@ -163,7 +166,7 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
     hi_val = np.where(j < ncut[owner], levels[np.minimum(k_lo[owner] + j, len(levels) - 1)], np.inf)
     P, kp = len(owner), pv.shape[1]
     # the weights are carried as rows of one table (the corners' weights, then the crossings')
-    table = np.concatenate([pcw.reshape(-1, 4), ccw.reshape(-1, 4)])
+    table = np.concatenate([pcw.reshape(-1, 4), cw])
     cols = np.arange(kp)[None, :]
     corner_row = owner[:, None] * kp + cols
     phv, pbv = ph[owner], pb[owner]
@@ -176,7 +179,7 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, ccw):
         # the crossing of this slab boundary on each side, if the side crosses it strictly
         has = vo & np.isfinite(bound)[:, None]
         has &= (phv >= bound[:, None]) != (pbv >= bound[:, None])
-        row = pcw.shape[0] * kp + corner_row * cid.shape[2] + at
+        row = pcw.shape[0] * kp + crow[owner[:, None], cols, at]
         cross.append((np.where(has, cid[owner[:, None], cols, at], -1), row))
     (id_lo, w_lo), (id_hi, w_hi) = cross
     # per side: its first corner, then its crossings (along a rising side the lower boundary first)
