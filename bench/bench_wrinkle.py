@@ -45,8 +45,15 @@ slabs compacted with one nonzero and bincounts instead of two argsorts, carrier 
 key per vertex and the carrier table's search arrays made once) took the aligned plan alone from
 about 138 to 101 ms CPU on 50k and 137 to 98 on 1M (best runs, the two trees' runs taken in turn);
 in this bench, busy machine, 1M 140 -> 122 ms CPU against the bisection's 36-39 (3.9x -> 3.2x),
-forehead 73 -> 64 ms. What is left is spread: the two fields' root searches (7 evaluations of the
-line field per crossing), the transition ring, the fans and flips.
+forehead 73 -> 64 ms. A third round: the end-tangent dot products no longer go to OpenBLAS's threads
+(4 threaded matrix-vector products per aligned plan, after which the worker spun on the second
+core: CPU 2x wall at load 0.4), the row field's crossings solved exactly on the line's pieces (2
+evaluations per crossing instead of 7; plans change: every crossing is now at its level to
+rounding, where the regula falsi's 6 steps left up to 2e-3 of the side's change and sent 175 of the
+grid's 2773 crossings' sides to the linear guess), fewer numpy calls in the labels, the pieces' areas
+and weights (byte-identical). Both trees' plans in turn, 30 runs each, load 3-3.6: the aligned plan
+alone on 50k 106.7 -> 96.4 ms CPU (best; median 155 -> 129), bisection 36-39 in both. What is left is
+spread: the pieces and crossings of the two cuts, the transition ring, the fans and flips.
 """
 
 from __future__ import annotations

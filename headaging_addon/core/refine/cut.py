@@ -120,6 +120,7 @@ class CutWork:
         )
         self.root_tolerance = ROOT_TOLERANCE
         self.labels = {}  # vertex id -> the (field, level) lines of constraining fields it lies on
+        self.on_line = np.zeros(self.n, bool)  # per vertex id: whether it has labels
         self.pos, self.par, self.u = np.zeros((0, 3)), np.zeros((0, 2), i64), np.zeros(0)
         self.carrier, self.cs = np.zeros((0, 2), i64), np.zeros(0)
         self.face, self.fcw = np.zeros(0, i64), np.zeros((0, 4))
@@ -196,6 +197,7 @@ class CutWork:
             on = np.minimum(np.searchsorted(levels, phi), len(levels) - 1)
             for v, k in zip(ids[levels[on] == phi].tolist(), on[levels[on] == phi].tolist()):
                 self.labels[v] = self.labels.get(v, ()) + ((self._batch, k),)
+            self._mark_on_line(ids[levels[on] == phi])
         ph = np.full(valid.shape, np.nan)
         ph[valid] = phi[inv]
         cutpoly.cut_polygons(self, field, levels, p, ph)
@@ -263,22 +265,31 @@ class CutWork:
         labels = self.labels
         own = {}  # a constraining field's crossing lies on its level line
         if self._constrain:
-            b = self._batch
-            own = dict(zip(range(base, base + len(rep)), [((b, k),) for k in level[rep].tolist()]))
-        has = np.zeros(base, bool)  # the vertices on some line
-        has[np.fromiter(labels, np.int64, len(labels))] = True
-        both = np.flatnonzero(has[lo[rep]] & has[hi[rep]])
+            ks = level[rep].tolist()
+            line = {k: ((self._batch, k),) for k in set(ks)}  # one tuple per level, shared
+            own = dict(zip(range(base, base + len(rep)), map(line.__getitem__, ks)))
+        self._mark_on_line(np.zeros(0, np.int64))  # (covering every vertex so far)
+        both = np.flatnonzero(self.on_line[lo[rep]] & self.on_line[hi[rep]])
         for g, x, y in zip(both.tolist(), lo[rep[both]].tolist(), hi[rep[both]].tolist()):
             ly = labels[y]  # on a line through both ends: on it too
             lab = tuple(z for z in labels[x] if z in ly)
             if lab:
                 own[base + g] = lab + own.get(base + g, ())
         labels.update(own)
+        self._mark_on_line(np.fromiter(own, np.int64, len(own)))
         u = u_of(rep)
         self._add_vertices(rep, lo, hi, u, src, cwlo, cwhi)
         out, u_row = np.empty(len(lo), np.int64), np.empty(len(lo))
         out[order], u_row[order] = base + group, u[group]
         return out, u_row
+
+    def _mark_on_line(self, ids):
+        """Note that the vertices ``ids`` have labels (:attr:`on_line`, grown to cover every vertex)."""
+        size = max(self.n + len(self.pos), int(ids.max(initial=-1)) + 1)
+        if size > len(self.on_line):
+            grow = max(size - len(self.on_line), len(self.on_line) // 4)
+            self.on_line = np.concatenate([self.on_line, np.zeros(grow, bool)])
+        self.on_line[ids] = True
 
     def _add_vertices(self, r, lo, hi, u, src, cwlo, cwhi):
         lo, hi, src = lo[r], hi[r], src[r]
