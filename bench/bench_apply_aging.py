@@ -11,6 +11,11 @@ of each over the runs) split into the core (path, band, refinement plan, erosion
 Blender side (mesh refinement from arrays, normals, shape keys, record),
 and the ratio against a baseline measured in the same run: one bmesh round trip
 (``from_mesh`` + ``to_mesh``) of the same mesh, about what any bmesh-based apply costs at least.
+
+Measured (core plan of the 68k head alone, the two trees' runs in turn, load about 4): after issue 14's
+third speed round (exact row crossings, no OpenBLAS threads, fewer numpy calls in the cut) the aligned
+plan 400 -> 406 ms CPU best of 12 (median 491 -> 530: within this machine's noise), bisection 214;
+this bench in the same session: aligned 712-895 ms, bisection 481-805 ms (load 3.5-4).
 """
 
 import sys

@@ -51,9 +51,11 @@ core: CPU 2x wall at load 0.4), the row field's crossings solved exactly on the 
 evaluations per crossing instead of 7; plans change: every crossing is now at its level to
 rounding, where the regula falsi's 6 steps left up to 2e-3 of the side's change and sent 175 of the
 grid's 2773 crossings' sides to the linear guess), fewer numpy calls in the labels, the pieces' areas
-and weights (byte-identical). Both trees' plans in turn, 30 runs each, load 3-3.6: the aligned plan
-alone on 50k 106.7 -> 96.4 ms CPU (best; median 155 -> 129), bisection 36-39 in both. What is left is
-spread: the pieces and crossings of the two cuts, the transition ring, the fans and flips.
+and weights (byte-identical). Both trees' plans in turn (two live processes, 30 runs each, load 3.6-4.3,
+so wall is up to 2x CPU): the aligned plan alone on 50k 98.2 -> 92.4 ms CPU (best; median 140 -> 131),
+on 1M 98.7 -> 90.8, bisection 32-33 in both; the 10 wrinkles of the Apply Aging head within the noise
+(400 -> 406 ms CPU best, refine stage 390 -> 348 ms wall). What is left is spread: the pieces and
+crossings of the two cuts, the transition ring, the fans and flips.
 """
 
 from __future__ import annotations
