@@ -27,8 +27,9 @@ giving (k,) values at (k, 3) positions; ``levels``: sorted; ``snap``: per level,
    (:func:`.cutpoly.cut_polygons`). A crossing of side ``lo-hi`` (vertex ids, lo < hi) at a
    level is one new vertex, made once per side and level, so both polygons of a side share it
    (conforming, no T-junction). For a constraining field it sits where ``phi`` reaches the level
-   (regula falsi on the side, ``ROOT_STEPS`` steps; sides across a jump of ``phi`` and sides whose
-   roots would leave the levels' order keep the linear guesses), else at the linear guess.
+   (solved by the field where it offers a ``roots`` method, exactly for the row field, else by regula
+   falsi on the side, ``ROOT_STEPS`` steps; sides across a jump of ``phi`` and sides whose roots
+   would leave the levels' order keep the linear guesses), else at the linear guess.
 
 Then every polygon is fanned from the corner that gives the largest smallest angle (where every
 fan has a flat triangle, corners in line on two of its sides, the triangulation of
@@ -119,6 +120,7 @@ class CutWork:
         )
         self.root_tolerance = ROOT_TOLERANCE
         self.labels = {}  # vertex id -> the (field, level) lines of constraining fields it lies on
+        self.on_line = np.zeros(self.n, bool)  # per vertex id: whether it has labels
         self.pos, self.par, self.u = np.zeros((0, 3)), np.zeros((0, 2), i64), np.zeros(0)
         self.carrier, self.cs = np.zeros((0, 2), i64), np.zeros(0)
         self.face, self.fcw = np.zeros(0, i64), np.zeros((0, 4))
@@ -177,14 +179,16 @@ class CutWork:
         X = self.X(ids)
         phi = np.asarray(field.phi(X), np.float64)
         if field.lipschitz is not None:
-            p, valid, ids, inv, phi = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
+            p, valid, ids, inv, phi, X = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
             if not len(p):
                 return
         if field.constrain and len(levels) > 1:
             gaps = np.diff(levels)
-            phi = slide_onto(self, ids, phi, levels, np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps]))
+            slid = slide_onto(self, ids, phi, levels, np.minimum(np.r_[gaps, np.inf], np.r_[np.inf, gaps]))
+            moved = np.flatnonzero(slid != phi)  # (these vertices moved onto a level)
+            phi, X[moved] = slid, self.X(ids[moved])
         before = phi
-        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, ids))
+        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, ids, X))
         if field.constrain:
             moved = np.flatnonzero(phi != before)
             self.snapped[self._batch] = (ids[moved], phi[moved])
@@ -193,6 +197,7 @@ class CutWork:
             on = np.minimum(np.searchsorted(levels, phi), len(levels) - 1)
             for v, k in zip(ids[levels[on] == phi].tolist(), on[levels[on] == phi].tolist()):
                 self.labels[v] = self.labels.get(v, ()) + ((self._batch, k),)
+            self._mark_on_line(ids[levels[on] == phi])
         ph = np.full(valid.shape, np.nan)
         ph[valid] = phi[inv]
         cutpoly.cut_polygons(self, field, levels, p, ph)
@@ -229,23 +234,21 @@ class CutWork:
         self._append_tris(tv, self.psrc[p][owner], tcw, self.pinit[p][owner])
 
     def _root(self, lo, hi, c, plo, phi_):
-        """Where ``phi`` reaches ``c`` on the segments lo-hi: (k,) fractions from lo (Illinois regula
-        falsi from the linear guess, ``ROOT_STEPS`` steps; the ends' values bracket the level)."""
+        """Where ``phi`` reaches ``c`` on the segments lo-hi: ``(u, err)``, (k,) fractions from lo and
+        ``|phi - c|`` there (the ends' values bracket the level). A field with a ``roots`` method
+        solves its own (the row field: exactly, :mod:`..wrinkles.rowroots`); the crossings it does
+        not find, and those of other fields, by Illinois regula falsi from the linear guess
+        (``ROOT_STEPS`` steps)."""
         A = self.X(lo)
         D = self.X(hi) - A
-        follow = getattr(self._phi, "follow", None)  # a field may evaluate moving points faster
-        phi = follow() if follow is not None else self._phi
-        a, b = np.zeros(len(lo)), np.ones(len(lo))
         fa, fb = plo - c, phi_ - c
-        u = a - fa * (b - a) / (fb - fa)
-        for _ in range(ROOT_STEPS):
-            f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
-            left = np.sign(f) == np.sign(fa)
-            # replace the end on the root's side; halve the value kept at the other (Illinois)
-            a, fa, fb = np.where(left, u, a), np.where(left, f, fa), np.where(left, 0.5 * fb, fb)
-            b, fb, fa = np.where(left, b, u), np.where(left, fb, f), np.where(left, fa, 0.5 * fa)
-            u = np.clip(a - fa * (b - a) / np.where(fb != fa, fb - fa, 1.0), a, b)
-        f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
+        roots = getattr(self._phi, "roots", None)
+        if roots is None:
+            return regula_falsi(self._phi, A, D, c, fa, fb)
+        u, f, found = roots(A, D, c, -fa / (fb - fa))
+        rest = np.flatnonzero(~found)
+        if len(rest):
+            u[rest], f[rest] = regula_falsi(self._phi, A[rest], D[rest], c[rest], fa[rest], fb[rest])
         return u, np.abs(f)
 
     def new_vertices(self, lo, hi, level, u_of, src, cwlo, cwhi):
@@ -260,19 +263,33 @@ class CutWork:
         rep = order[first]
         base = self.n + len(self.pos)
         labels = self.labels
-        for g, (x, y, k) in enumerate(zip(lo[rep].tolist(), hi[rep].tolist(), level[rep].tolist())):
-            lab = ()
-            if x in labels and y in labels:  # on a line through both ends: on it too
-                lab = tuple(z for z in labels[x] if z in labels[y])
-            if self._constrain:
-                lab += ((self._batch, k),)
+        own = {}  # a constraining field's crossing lies on its level line
+        if self._constrain:
+            ks = level[rep].tolist()
+            line = {k: ((self._batch, k),) for k in set(ks)}  # one tuple per level, shared
+            own = dict(zip(range(base, base + len(rep)), map(line.__getitem__, ks)))
+        self._mark_on_line(np.zeros(0, np.int64))  # (covering every vertex so far)
+        both = np.flatnonzero(self.on_line[lo[rep]] & self.on_line[hi[rep]])
+        for g, x, y in zip(both.tolist(), lo[rep[both]].tolist(), hi[rep[both]].tolist()):
+            ly = labels[y]  # on a line through both ends: on it too
+            lab = tuple(z for z in labels[x] if z in ly)
             if lab:
-                labels[base + g] = lab
+                own[base + g] = lab + own.get(base + g, ())
+        labels.update(own)
+        self._mark_on_line(np.fromiter(own, np.int64, len(own)))
         u = u_of(rep)
         self._add_vertices(rep, lo, hi, u, src, cwlo, cwhi)
         out, u_row = np.empty(len(lo), np.int64), np.empty(len(lo))
         out[order], u_row[order] = base + group, u[group]
         return out, u_row
+
+    def _mark_on_line(self, ids):
+        """Note that the vertices ``ids`` have labels (:attr:`on_line`, grown to cover every vertex)."""
+        size = max(self.n + len(self.pos), int(ids.max(initial=-1)) + 1)
+        if size > len(self.on_line):
+            grow = max(size - len(self.on_line), len(self.on_line) // 4)
+            self.on_line = np.concatenate([self.on_line, np.zeros(grow, bool)])
+        self.on_line[ids] = True
 
     def _add_vertices(self, r, lo, hi, u, src, cwlo, cwhi):
         lo, hi, src = lo[r], hi[r], src[r]
@@ -293,36 +310,57 @@ class CutWork:
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
 
 
+def regula_falsi(field, A, D, c, fa, fb):
+    """Where ``field`` reaches ``c`` (k,) on the segments ``A + u D`` (A, D (k, 3)), the values at
+    their ends minus ``c`` being ``fa`` and ``fb`` (opposite signs): ``(u (k,), |field - c|)`` after
+    ``ROOT_STEPS`` steps of Illinois regula falsi from the linear guess."""
+    follow = getattr(field, "follow", None)  # a field may evaluate moving points faster
+    phi = follow() if follow is not None else field
+    a, b = np.zeros(len(A)), np.ones(len(A))
+    u = a - fa * (b - a) / (fb - fa)
+    for _ in range(ROOT_STEPS):
+        f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
+        left = np.sign(f) == np.sign(fa)
+        # replace the end on the root's side; halve the value kept at the other (Illinois)
+        a, fa, fb = np.where(left, u, a), np.where(left, f, fa), np.where(left, 0.5 * fb, fb)
+        b, fb, fa = np.where(left, b, u), np.where(left, fb, f), np.where(left, fa, 0.5 * fa)
+        u = np.clip(a - fa * (b - a) / np.where(fb != fa, fb - fa, 1.0), a, b)
+    f = np.asarray(phi(A + u[:, None] * D), np.float64) - c
+    return u, np.abs(f)
+
+
 def _without_jumps(work, bound, p, valid, ids, inv, phi, X):
     """The polygons ``p`` (their corner mask ``valid``, distinct corners ``ids`` (sorted) at ``X``,
     ``inv``, values ``phi``) less those of every base face with a polygon side across which ``phi``
     changes by more than ``bound`` times its length (a jump, :attr:`CutField.lipschitz`); returns
-    ``(p, valid, ids, inv, phi)`` of the rest."""
+    ``(p, valid, ids, inv, phi, X)`` of the rest."""
     corner = np.zeros(valid.shape, np.int64)
     corner[valid] = inv
     after = corner[np.arange(len(p))[:, None], cutpoly._next(work.pn[p], valid.shape[1])][valid]
     here = corner[valid]
     jump = np.abs(phi[here] - phi[after]) > bound * lengths(X[here], X[after])
     if not jump.any():
-        return p, valid, ids, inv, phi
+        return p, valid, ids, inv, phi, X
     bad = arrays.sorted_unique(work.psrc[p][np.nonzero(valid)[0][jump]])
     keep = ~arrays.in_sorted(work.psrc[p], bad)
     p, valid = p[keep], valid[keep]
     kept, inv = arrays.unique_inverse(work.pv[p][valid])
-    return p, valid, kept, inv, phi[np.searchsorted(ids, kept)]
+    at = np.searchsorted(ids, kept)
+    return p, valid, kept, inv, phi[at], X[at]
 
 
-def _longest_sides(work, p, ids):
-    """(len(ids),) the longest side of the polygons ``p`` at each of their corners ``ids`` (sorted)."""
+def _longest_sides(work, p, ids, X):
+    """(len(ids),) the longest side of the polygons ``p`` at each of their corners ``ids`` (sorted,
+    at ``X``)."""
     pv, pn = work.pv[p], work.pn[p]
     k = np.arange(pv.shape[1])[None, :]
     valid = k < pn[:, None]
     nxt = np.take_along_axis(pv, np.where(k + 1 < pn[:, None], k + 1, 0), axis=1)[valid]
-    a = pv[valid]
-    length = np.linalg.norm(work.X(a) - work.X(nxt), axis=1)
+    at_a, at_b = np.searchsorted(ids, pv[valid]), np.searchsorted(ids, nxt)
+    length = np.linalg.norm(X[at_a] - X[at_b], axis=1)
     h = np.zeros(len(ids))
-    np.maximum.at(h, np.searchsorted(ids, a), length)
-    np.maximum.at(h, np.searchsorted(ids, nxt), length)
+    np.maximum.at(h, at_a, length)
+    np.maximum.at(h, at_b, length)
     return h
 
 

@@ -39,6 +39,7 @@ from ..refine.cut import CutField, plan_cut_refinement
 from . import erosion as _e
 from . import path as _path
 from .projector import _project
+from .rowroots import line_roots
 
 ROW_TOLERANCE = 0.04
 SNAP_CRITICAL = 0.03
@@ -51,6 +52,7 @@ ALONG_ASPECT = 6.0
 #: (tests/core/test_crease_shading.py)
 MAX_ROW_GAP = 0.2
 SNAP_ALONG = 0.3
+ALONG_CHUNK = 2048  # rows per matrix-vector product (a multiple of 4: the kernel's blocks)
 
 
 @lru_cache(maxsize=64)
@@ -187,9 +189,22 @@ class LineField:
         track = self.line.tracker()
         return lambda X: self._values(X, track(X))
 
+    def roots(self, A, D, c, u):
+        """Where the field reaches ``c`` (k,) on the segments ``A + u D`` (A, D (k, 3)), from the
+        fractions ``u`` (k,): ``(u, f, found)``, solved exactly on the line's pieces
+        (:func:`.rowroots.line_roots`)."""
+        return line_roots(self, A, D, c, u)
+
     def _values(self, X, near=None):
+        return self.evaluate(X, near)[0]
+
+    def evaluate(self, X, near=None):
+        """``(values (k,), parts)``: the field at ``X`` (k, 3) and the piece of the line it comes
+        from there, ``parts = (s, ub, end, seg)`` (:meth:`.erosion.Polyline.nearest`'s segment and
+        parameter, whether beyond an end, the segment whose normal tells the side)."""
         line = self.line
-        d, foot, arc, tangent = line.closest(X, near)
+        s, ub, d2 = line.nearest(X, near)
+        d, foot, arc, tangent = line.closest_of_segments(s, ub, d2)
         seg = np.clip(np.searchsorted(line.cum, arc, side="right") - 1, 0, len(line.seglen) - 1)
         N = self.seg_normal[seg]
         off = X - foot
@@ -200,7 +215,17 @@ class LineField:
             lat /= np.maximum(np.linalg.norm(lat, axis=1), 1e-300)[:, None]
             d = d.copy()
             d[end] = np.abs(np.einsum("ij,ij->i", lat, off[end]))
-        return np.where(side >= 0, d, -d)
+        return np.where(side >= 0, d, -d), (s, ub, end, seg)
+
+
+def _along(D, t):
+    """(k,) dot products of the rows of ``D`` (k, 3) with ``t`` (3,): the matrix-vector product taken
+    ``ALONG_CHUNK`` rows at a time. OpenBLAS runs a product of more than 9216 elements on its
+    threads, which then spin on a core long after it; below that it runs on the caller's thread, with
+    the same kernel on every row (the values are those of the one product, bit for bit)."""
+    if len(D) <= ALONG_CHUNK:
+        return D @ t
+    return np.concatenate([D[i : i + ALONG_CHUNK] @ t for i in range(0, len(D), ALONG_CHUNK)])
 
 
 class ArcField:
@@ -214,8 +239,8 @@ class ArcField:
     def __call__(self, X):
         line = self.line
         arc = line.closest(X)[2]
-        arc = np.where(arc <= 0.0, (X - line.P[0]) @ self.t0, arc)
-        return np.where(arc >= line.length, line.length + (X - line.P[-1]) @ self.t1, arc)
+        arc = np.where(arc <= 0.0, _along(X - line.P[0], self.t0), arc)
+        return np.where(arc >= line.length, line.length + _along(X - line.P[-1], self.t1), arc)
 
 
 def along_cut_field(spec, line, rows, surface):
@@ -264,7 +289,7 @@ def line_cut_field(surface, spec, line, path_faces, band_verts):
     X = surface.V[corners]
     t0 = line.seg[0] / max(line.seglen[0], 1e-300)
     t1 = line.seg[-1] / max(line.seglen[-1], 1e-300)
-    beyond = np.maximum((line.P[0] - X) @ t0, (X - line.P[-1]) @ t1)
+    beyond = np.maximum(_along(line.P[0] - X, t0), _along(X - line.P[-1], t1))
     beside = np.bincount(owner, weights=beyond < 0, minlength=len(faces)) > 0
     t, snap, _, snap0 = profile_rows(
         spec.profile, float(spec.groove), float(spec.carve), float(spec.resolution)
