@@ -79,15 +79,17 @@ def _rhs(d, w, U):
     return ((w[:, None, None] * d[:, :, None]) * U[:, None, :]).reshape(-1, 3)
 
 
-def correspondences(target, P, normals, tau, lam=0.0, kappa=0.0):
+def correspondences(target, P, normals, tau, lam=0.0, kappa=0.0, cos_normal=COS_NORMAL):
     """Target points for the template vertices ``P`` (n, 3): ``(U (n, 3), dist (n,), ok (n,))``.
 
     The matching target vertex ``q`` is the nearest in position and normal together (distance
     ``|P - q|^2 + lam^2 |n_P - n_q|^2``, so a vertex on a curved feature finds the same part of
     the feature, which pulls along the surface too); ``U`` is the closest point to ``P`` on the
     triangles around ``q``, moved by ``kappa`` of the way to ``q`` itself (0: no pull along the
-    surface beyond the 1-ring; 1: point-to-vertex, which jitters by the target's edge length). ``ok`` is False for pairs farther than ``tau``, with normals more
-    than 60 degrees apart, or ending on the target's boundary.
+    surface beyond the 1-ring; 1: point-to-vertex, which jitters by the target's edge length).
+    ``kappa`` and ``cos_normal`` are scalars or per template vertex (n,). ``ok`` is False for pairs
+    farther than ``tau``, with normals whose cosine is below ``cos_normal`` (default: more than 60
+    degrees apart), or ending on the target's boundary.
     """
     if lam > 0:
         key = ("tree6", lam)
@@ -96,13 +98,15 @@ def correspondences(target, P, normals, tau, lam=0.0, kappa=0.0):
         _, q = target.cache[key].query(np.hstack([P, lam * normals]))
     else:
         _, q = target.tree.query(P)
-    if kappa >= 1.0:
+    kappa = np.asarray(kappa, dtype=np.float64)
+    if np.all(kappa >= 1.0):
         U = target.V[q].copy()
     else:
         U, _ = target.closest_on_rings(P, q)
-        U += kappa * (target.V[q] - U)
+        U += (kappa[:, None] if kappa.ndim else kappa) * (target.V[q] - U)
     dist = np.linalg.norm(P - U, axis=1)
-    ok = (dist < tau) & (np.einsum("ij,ij->i", normals, target.normals[q]) > COS_NORMAL) & ~target.boundary[q]
+    agree = np.einsum("ij,ij->i", normals, target.normals[q]) > cos_normal
+    ok = (dist < tau) & agree & ~target.boundary[q]
     return U, dist, ok
 
 
@@ -119,6 +123,7 @@ def register(
     symmetric=True,
     lam=0.05,
     kappa=1.0,
+    cos_normal=COS_NORMAL,
 ):
     """Deform ``template`` (:class:`.Template`) onto ``target`` (a :class:`.TargetSurface`
     already in the template frame). ``seeds``: ``{vertex index: (3,) target point}``.
@@ -126,7 +131,9 @@ def register(
     Returns :class:`NicpResult`. ``eps``: stop a stage when 90 % of the vertices moved less than this
     (template units, 5e-4 dm = 0.05 mm) in an iteration; ``max_iterations`` per stage.
     ``symmetric``: add the target-to-template pairs (:func:`_pull_back`); ``lam``, ``kappa``: see
-    :func:`correspondences`. ``reuse=False``: Amberg's weights (a factorisation per iteration).
+    :func:`correspondences` (``kappa`` and ``cos_normal`` may be per vertex (n,); a vertex with
+    ``kappa`` 0 gets target-to-template pulls across the skin only). ``reuse=False``: Amberg's
+    weights (a factorisation per iteration).
     """
     n = template.n
     d = np.hstack([template.V, np.ones((n, 1))])
@@ -138,7 +145,14 @@ def register(
     result = NicpResult(V=P, matched=np.zeros(n, bool), distance=np.zeros(n))
     start_of_stage, moved = P.copy(), np.inf
     order = _block_order(template)
-    options = dict(symmetric=symmetric, lam=lam, kappa=kappa, eps=eps, max_iterations=max_iterations)
+    options = dict(
+        symmetric=symmetric,
+        lam=lam,
+        kappa=kappa,
+        cos_normal=cos_normal,
+        eps=eps,
+        max_iterations=max_iterations,
+    )
     for alpha, tau in schedule:
         b2 = (10.0 * beta * alpha / schedule[0][0]) ** 2 if len(seed_idx) else 0.0
         seed_rhs = _seed_rhs(d, seed_idx, seed_pos, b2, n) if len(seed_idx) else 0.0
@@ -168,7 +182,23 @@ def register(
     return result
 
 
-def _stage(template, target, P, d, w, tau, lu, seed_rhs, system, symmetric, lam, kappa, eps, max_iterations):
+def _stage(
+    template,
+    target,
+    P,
+    d,
+    w,
+    tau,
+    lu,
+    seed_rhs,
+    system,
+    symmetric,
+    lam,
+    kappa,
+    cos_normal,
+    eps,
+    max_iterations,
+):
     """Iterate one stiffness: correspondences, solve, until 90 % of the vertices move < ``eps``.
 
     ``lu``: the stage's factorisation (proximal targets for dropped pairs), or None with
@@ -180,11 +210,11 @@ def _stage(template, target, P, d, w, tau, lu, seed_rhs, system, symmetric, lam,
     while its < max_iterations and moved >= eps:
         its += 1
         N = _mesh.vertex_normals(P, template.face_verts, template.face_starts)
-        U, dist, ok = correspondences(target, P, N, tau, lam, kappa)
+        U, dist, ok = correspondences(target, P, N, tau, lam, kappa, cos_normal)
         ok &= w > 0
         U[~ok] = P[~ok]
         if symmetric:
-            U, ok = _pull_back(target, P, N, U, ok, tau, w, across=kappa == 0)
+            U, ok = _pull_back(target, P, N, U, ok, tau, w, np.asarray(kappa) == 0, cos_normal)
         if system is None:
             X = lu.solve(_rhs(d, w, U) + seed_rhs)
         else:
@@ -197,23 +227,26 @@ def _stage(template, target, P, d, w, tau, lu, seed_rhs, system, symmetric, lam,
     return P, moved, its, ok, last_step
 
 
-def _pull_back(target, P, N, U, ok, tau, w, samples=6000, across=False):
+def _pull_back(target, P, N, U, ok, tau, w, across=False, cos_normal=COS_NORMAL, samples=6000):
     """Add the target-to-template pairs: every (sampled) target vertex near the template pulls
     its closest template vertex; a vertex's target becomes the mean of its own closest point
     and the target points that chose it (the weight stays: the matrix does not change).
     ``across``: each target point pulls only along the template vertex's normal (onto the
     vertex's tangent plane), so the pairs close gaps without sliding vertices along the skin
-    toward the centres of the target areas that chose them."""
+    toward the centres of the target areas that chose them (a scalar or per template vertex);
+    ``cos_normal``: the least cosine between the normals of a pair (scalar or per vertex)."""
     Vt = target.V
     step = max(1, len(Vt) // samples)
     S, Sn = Vt[::step], target.normals[::step]
     dist, j = cKDTree(P).query(S, distance_upper_bound=tau)
     keep = np.isfinite(dist) & ~target.boundary[::step]
     j, S, Sn = j[keep], S[keep], Sn[keep]
-    keep = (np.einsum("ij,ij->i", N[j], Sn) > COS_NORMAL) & (w[j] > 0)
+    cos_min = np.broadcast_to(np.asarray(cos_normal, dtype=np.float64), (len(P),))[j]
+    keep = (np.einsum("ij,ij->i", N[j], Sn) > cos_min) & (w[j] > 0)
     j, S = j[keep], S[keep]
-    if across:
-        S = P[j] + np.einsum("ij,ij->i", S - P[j], N[j])[:, None] * N[j]
+    across = np.broadcast_to(np.asarray(across, dtype=bool), (len(P),))[j]
+    if across.any():
+        S[across] = (P[j] + np.einsum("ij,ij->i", S - P[j], N[j])[:, None] * N[j])[across]
     n = len(P)
     count = np.bincount(j, minlength=n).astype(np.float64)
     total = np.stack([np.bincount(j, S[:, c], minlength=n) for c in range(3)], axis=1)

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import HeadagingError
 from . import align as _align
+from . import masks as _masks
 from . import nicp as _nicp
 from . import prior as _prior
 from .target import prepare_target
@@ -44,9 +45,14 @@ NOT_A_HEAD_COVERAGE = 0.3
 MAX_RESIDUAL_MM = 3.0
 NEIGHBOURHOOD_MM = 10.0
 MAX_LAST_STEP_MM = 0.5
-#: the NICP's pull along the surface with the prior (0: the prior's shape decides where a vertex
-#: sits along smooth skin; the data term only closes the gap across it); 1 without it
+#: the NICP's pull along the surface with the prior, on smooth skin (0: the prior's shape decides
+#: where a vertex sits along it; the data term only closes the gap across it); 1 without the prior
 PRIOR_KAPPA = 0.0
+#: hm08 masks where, with the prior, the NICP pulls along the surface too (kappa = the mask's
+#: value): the ears and the lips, whose folds and rims say where a vertex belongs along the skin
+FEATURE_MASKS = ("ears", "lips")
+#: most angle (degrees) between paired normals in the feature masks (60 elsewhere)
+FEATURE_MAX_ANGLE = 45.0
 COMMON_UNITS = {1.0: "m", 0.1: "dm", 0.01: "cm", 0.001: "mm", 0.0254: "in"}
 
 
@@ -87,6 +93,18 @@ def units(metres_per_unit):
         "name": None,
         "estimated": round(metres_per_unit, 6),
     }
+
+
+def _prior_pairing():
+    """The NICP's pairing options with the prior, per template vertex (4280,): ``kappa``, the pull
+    along the surface, :data:`PRIOR_KAPPA` on smooth skin and up to 1 in the
+    :data:`FEATURE_MASKS`; ``cos_normal``, the least cosine between paired normals, stricter
+    (up to :data:`FEATURE_MAX_ANGLE`, in proportion to the mask) inside them, so a pull does not
+    cross to the other side of a thin fold (an ear lobe, a lip)."""
+    names, values = _masks.load_masks()
+    feature = values[:, [names.index(k) for k in FEATURE_MASKS]].max(axis=1)
+    cos_normal = _nicp.COS_NORMAL + feature * (np.cos(np.radians(FEATURE_MAX_ANGLE)) - _nicp.COS_NORMAL)
+    return {"kappa": np.maximum(PRIOR_KAPPA, feature), "cos_normal": cos_normal}
 
 
 def _seed_vertices(template, seeds_tf):
@@ -146,7 +164,7 @@ def fit_landmarks(
         seeds=_seed_vertices(template, seeds_tf),
         schedule=schedule or _nicp.SCHEDULE,
         reuse=reuse,
-        kappa=PRIOR_KAPPA if prior else 1.0,
+        **(_prior_pairing() if prior else {"kappa": 1.0}),
     )
     report["nonrigid"] = {"stages": res.stages, "converged": bool(res.converged)}
     face = template.face_region & (template.weights > 0)
