@@ -52,17 +52,19 @@ class NicpResult:
     last_step: np.ndarray | None = None  # (n,) motion in the last iteration
 
 
-def _laplacian(n, edges):
-    """(n, n) graph Laplacian of the undirected ``edges`` (e, 2)."""
+def _laplacian(n, edges, weights=None):
+    """(n, n) graph Laplacian of the undirected ``edges`` (e, 2), each edge weighted by
+    ``weights`` (e,) (default 1)."""
     e = len(edges)
     M = sparse.csr_matrix(
         (np.tile([1.0, -1.0], e), (np.repeat(np.arange(e), 2), edges.ravel())), shape=(e, n)
     )
-    return (M.T @ M).tocsr()
+    return (M.T @ sparse.diags(np.ones(e) if weights is None else weights) @ M).tocsr()
 
 
-def _stiffness(n, edges, gamma):
-    return sparse.kron(_laplacian(n, edges), sparse.diags([1.0, 1.0, 1.0, gamma * gamma]), format="csc")
+def _stiffness(n, edges, gamma, weights=None):
+    G2 = sparse.diags([1.0, 1.0, 1.0, gamma * gamma])
+    return sparse.kron(_laplacian(n, edges, weights), G2, format="csc")
 
 
 def _block_diag(d, w):
@@ -124,6 +126,7 @@ def register(
     lam=0.05,
     kappa=1.0,
     cos_normal=COS_NORMAL,
+    extra_stiffness=None,
 ):
     """Deform ``template`` (:class:`.Template`) onto ``target`` (a :class:`.TargetSurface`
     already in the template frame). ``seeds``: ``{vertex index: (3,) target point}``.
@@ -138,7 +141,11 @@ def register(
     n = template.n
     d = np.hstack([template.V, np.ones((n, 1))])
     w = template.weights.copy()
-    K = _stiffness(n, template.edges, gamma)
+    E = template.edges
+    K = _stiffness(n, E, gamma)
+    K_extra = None
+    if extra_stiffness is not None:
+        K_extra = _stiffness(n, E, gamma, np.maximum(extra_stiffness[E[:, 0]], extra_stiffness[E[:, 1]]))
     seed_idx = np.array(sorted(seeds), dtype=np.int64) if seeds else np.zeros(0, np.int64)
     seed_pos = np.array([seeds[i] for i in seed_idx], dtype=np.float64).reshape(-1, 3)
     P = template.V.copy()
@@ -154,18 +161,19 @@ def register(
         max_iterations=max_iterations,
     )
     for alpha, tau in schedule:
+        Ks = K if K_extra is None else K + K_extra / (alpha * alpha)
         b2 = (10.0 * beta * alpha / schedule[0][0]) ** 2 if len(seed_idx) else 0.0
         seed_rhs = _seed_rhs(d, seed_idx, seed_pos, b2, n) if len(seed_idx) else 0.0
         wb = w.copy()
         wb[seed_idx] += b2
 
-        def system(ok, U, alpha=alpha, wb=wb, seed_rhs=seed_rhs):
+        def system(ok, U, alpha=alpha, wb=wb, seed_rhs=seed_rhs, Ks=Ks):
             """(factorised matrix, rhs) with Amberg's weights: a dropped pair has weight 0."""
             wk = np.where(ok, w, 0.0)
-            A = alpha * alpha * K + _block_diag(d, wk + (wb - w))
+            A = alpha * alpha * Ks + _block_diag(d, wk + (wb - w))
             return _Factor(A, order), _rhs(d, wk, U) + seed_rhs
 
-        lu = _Factor(alpha * alpha * K + _block_diag(d, wb), order) if reuse else None
+        lu = _Factor(alpha * alpha * Ks + _block_diag(d, wb), order) if reuse else None
         start_of_stage = P.copy()
         P, moved, its, ok, last_step = _stage(
             template, target, P, d, w, tau, lu, seed_rhs, None if reuse else system, **options

@@ -53,6 +53,13 @@ PRIOR_KAPPA = 0.0
 FEATURE_MASKS = ("ears", "lips")
 #: most angle (degrees) between paired normals in the feature masks (60 elsewhere)
 FEATURE_MAX_ANGLE = 45.0
+#: stiffness the lips keep at every stage (its square added to the stage's, in proportion to the
+#: lips mask): the mouth corners sit in the mouth pocket, which has no data, and follow the lip
+#: margins, which the schedule's last, low stiffness would let slide along the skin
+LIPS_STIFFNESS = 0.35
+#: the NICP's stiffness schedule with the prior (from its shape, lower at the end than
+#: :data:`.nicp.SCHEDULE`, which the fit without the prior keeps: there it would not converge)
+PRIOR_SCHEDULE = _nicp.SCHEDULE[:-1] + ((0.8, 0.10), (0.2, 0.08))
 COMMON_UNITS = {1.0: "m", 0.1: "dm", 0.01: "cm", 0.001: "mm", 0.0254: "in"}
 
 
@@ -95,16 +102,22 @@ def units(metres_per_unit):
     }
 
 
-def _prior_pairing():
-    """The NICP's pairing options with the prior, per template vertex (4280,): ``kappa``, the pull
+def _prior_options():
+    """The NICP's options with the prior, each per template vertex (4280,): ``kappa``, the pull
     along the surface, :data:`PRIOR_KAPPA` on smooth skin and up to 1 in the
     :data:`FEATURE_MASKS`; ``cos_normal``, the least cosine between paired normals, stricter
     (up to :data:`FEATURE_MAX_ANGLE`, in proportion to the mask) inside them, so a pull does not
-    cross to the other side of a thin fold (an ear lobe, a lip)."""
+    cross to the other side of a thin fold (an ear lobe, a lip); ``extra_stiffness``, the squared
+    stiffness the lips keep (:data:`LIPS_STIFFNESS`)."""
     names, values = _masks.load_masks()
-    feature = values[:, [names.index(k) for k in FEATURE_MASKS]].max(axis=1)
+    feature = values[:, [names.index(k) for k in FEATURE_MASKS]].max(axis=1, initial=0.0)
     cos_normal = _nicp.COS_NORMAL + feature * (np.cos(np.radians(FEATURE_MAX_ANGLE)) - _nicp.COS_NORMAL)
-    return {"kappa": np.maximum(PRIOR_KAPPA, feature), "cos_normal": cos_normal}
+    lips = values[:, names.index("lips")]
+    return {
+        "kappa": np.maximum(PRIOR_KAPPA, feature),
+        "cos_normal": cos_normal,
+        "extra_stiffness": LIPS_STIFFNESS**2 * lips,
+    }
 
 
 def _seed_vertices(template, seeds_tf):
@@ -162,9 +175,9 @@ def fit_landmarks(
         template,
         local,
         seeds=_seed_vertices(template, seeds_tf),
-        schedule=schedule or _nicp.SCHEDULE,
+        schedule=schedule or (PRIOR_SCHEDULE if prior else _nicp.SCHEDULE),
         reuse=reuse,
-        **(_prior_pairing() if prior else {"kappa": 1.0}),
+        **(_prior_options() if prior else {"kappa": 1.0}),
     )
     report["nonrigid"] = {"stages": res.stages, "converged": bool(res.converged)}
     face = template.face_region & (template.weights > 0)
