@@ -19,7 +19,7 @@ import pytest
 from headaging_addon.core import landmarks as lm
 from headaging_addon.core import mesh
 from headaging_addon.core.errors import HeadagingError
-from headaging_addon.core.fit import FitError, align, fit_landmarks, nicp, target, units
+from headaging_addon.core.fit import FitError, align, fit_landmarks, nicp, pipeline, target, units
 from headaging_addon.core.fit.prior import load_prior
 from headaging_addon.core.fit.template import load_template
 
@@ -166,17 +166,39 @@ def test_worst_error_with_the_shipped_prior(fits):
     assert max(worst_mm(fits, name) for name in OUT_OF_SPAN) <= 5.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="leave one out (the prior without the head's own key), measured worst: female_young 4.7 mm "
-    "(g), male_old 4.9 (go), asian_male 5.4 (ch), male_young 2.9 (sba), female_old 7.3 (sba); issue 12 "
-    "asks for <= 5 mm. Without the prior: 6.9-10.8 mm, the error being where along smooth skin the hm08 "
-    "vertex sits on a MakeHuman-morphed head. Tried without the prior and without reaching 5 mm: "
-    "stiffness weights by edge length, gamma 0.3/3, normal-aware pairing 0.15/0.3, point-to-surface "
-    "pairs, no neck data, a longer schedule, per-landmark rigid patch refinement (radius 2-5 cm)",
-)
 def test_remeshed_heads_landmark_worst_error_leave_one_out(fits_leave_one_out):
+    """Issue 12's target, worst <= 5 mm on every head, with the prior that lacks the head's own
+    key. Measured median / worst mm: female_young 0.81 / 4.67 (g), male_old 0.78 / 4.76 (go),
+    asian_male 1.24 / 4.90 (ch), male_young 0.54 / 2.70 (g), female_old 0.61 / 4.84 (sba); the
+    same heads remeshed again at other ratios and angles (not stored): worst 2.55-4.84."""
     assert max(worst_mm(fits_leave_one_out, name) for name in HEADS) <= 5.0
+
+
+def _leave_one_out_without(name, monkeypatch, **settings):
+    """The leave-one-out fit of head ``name`` with pipeline settings changed; errors (mm)."""
+    for key, value in settings.items():
+        monkeypatch.setattr(pipeline, key, value)
+    V, fv, fs, truth = load_head(name)
+    return errors_mm(fit_landmarks(V, fv, fs, prior=load_prior().without(LEAVE_OUT[name])), truth)
+
+
+def test_pulling_along_the_ears_places_the_ear_landmarks(fits_leave_one_out, monkeypatch):
+    """With the prior the NICP pulls across the skin only, except in the ears and lips, whose folds
+    say where a vertex belongs along the skin. Without that (no feature masks), female_old's ear
+    lobes land farther off (measured sba 4.8 -> 7.1 mm)."""
+    ears = ("sba_l", "sba_r", "sa_l", "sa_r", "pa_l", "pa_r")
+    err = errors_mm(fits_leave_one_out["female_old"][0], fits_leave_one_out["female_old"][2])
+    without = _leave_one_out_without("female_old", monkeypatch, FEATURE_MASKS=())
+    assert max(err[k] for k in ears) + 1.0 < max(without[k] for k in ears)
+
+
+def test_the_lips_stiffness_holds_the_mouth_corners(fits_leave_one_out, monkeypatch):
+    """The schedule's last, low stiffness would let the lip margins slide and the mouth corners
+    (in the mouth pocket, no data) with them: measured on asian_male, ch 4.9 -> 5.4 mm without
+    the lips' own stiffness."""
+    err = errors_mm(fits_leave_one_out["asian_male"][0], fits_leave_one_out["asian_male"][2])
+    without = _leave_one_out_without("asian_male", monkeypatch, LIPS_STIFFNESS=0.0)
+    assert max(err["ch_l"], err["ch_r"]) + 0.2 < min(without["ch_l"], without["ch_r"])
 
 
 def test_landmarks_lie_on_the_surface_at_their_vertex(fits):

@@ -3,7 +3,8 @@
 Every template vertex ``i`` gets its own affine map ``X_i`` (4 x 3): the deformed vertex is
 ``[v_i, 1] @ X_i``. For a stiffness ``alpha`` the unknowns ``X`` (4n x 3) minimise
 
-    alpha^2 * sum over edges (i, j) of |G (X_i - X_j)|^2       (stiffness, G = diag(1, 1, 1, gamma))
+    sum over edges (i, j) of (alpha^2 + e_ij) |G (X_i - X_j)|^2   (stiffness, G = diag(1, 1, 1, gamma);
+                                                                   e_ij 0 unless ``extra_stiffness``)
   + sum over vertices of w_i |[v_i, 1] X_i - u_i|^2             (data: u_i the closest target point)
   + beta^2 * sum over seeds of |[v_l, 1] X_l - s_l|^2           (landmark seeds)
 
@@ -135,8 +136,10 @@ def register(
     (template units, 5e-4 dm = 0.05 mm) in an iteration; ``max_iterations`` per stage.
     ``symmetric``: add the target-to-template pairs (:func:`_pull_back`); ``lam``, ``kappa``: see
     :func:`correspondences` (``kappa`` and ``cos_normal`` may be per vertex (n,); a vertex with
-    ``kappa`` 0 gets target-to-template pulls across the skin only). ``reuse=False``: Amberg's
-    weights (a factorisation per iteration).
+    ``kappa`` 0 gets target-to-template pulls across the skin only). ``extra_stiffness`` (n,): a
+    squared stiffness added to every stage's ``alpha^2`` on the edges at each vertex (an edge
+    takes the larger of its two ends'), for regions that must stay stiffer than the schedule's
+    end. ``reuse=False``: Amberg's weights (a factorisation per iteration).
     """
     n = template.n
     d = np.hstack([template.V, np.ones((n, 1))])
@@ -152,14 +155,8 @@ def register(
     result = NicpResult(V=P, matched=np.zeros(n, bool), distance=np.zeros(n))
     start_of_stage, moved = P.copy(), np.inf
     order = _block_order(template)
-    options = dict(
-        symmetric=symmetric,
-        lam=lam,
-        kappa=kappa,
-        cos_normal=cos_normal,
-        eps=eps,
-        max_iterations=max_iterations,
-    )
+    pairing = {"symmetric": symmetric, "lam": lam, "kappa": kappa, "cos_normal": cos_normal}
+    options = dict(pairing, eps=eps, max_iterations=max_iterations)
     for alpha, tau in schedule:
         Ks = K if K_extra is None else K + K_extra / (alpha * alpha)
         b2 = (10.0 * beta * alpha / schedule[0][0]) ** 2 if len(seed_idx) else 0.0
