@@ -139,6 +139,6 @@ def test_the_measure_falls_as_bisection_refines(measured):
 
 
 def test_aligned_crease_shades_its_outer_slope_as_well_as_bisection(measured):
-    # measured (p95, degrees): aligned 5.8 (2,011 vertices added; 17.2 with one strip beyond the crest,
+    # measured (p95, degrees): aligned 5.6 (2,005 vertices added; 17.2 with one strip beyond the crest,
     # 1,442 vertices), bisect 8.3 (23,644)
     assert measured["aligned"][0]["outer slope"] <= measured["bisect"][0]["outer slope"] + 0.5

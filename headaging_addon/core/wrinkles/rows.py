@@ -11,7 +11,7 @@ crest and at the band's edge (``t = 1``) always. Beyond the crest the rows are a
 the shading: smooth shading interpolates vertex normals across each strip between two rows, so
 one more row mirrors the one before the crest (the crest's normal then averages two equal strips)
 and no strip further out is wider than ``MAX_ROW_GAP`` (tests/core/test_crease_shading.py: the
-outer slope's shading error, p95, 17.2 degrees with the one strip from the crest to 0.8675, 5.8
+outer slope's shading error, p95, 17.2 degrees with the one strip from the crest to 0.8675, 5.6
 with these rows, bisection 8.3). For the default crease (groove 0.3) that is the line, 0.055,
 0.22, the crest at 0.28, 0.34, 0.515, 0.6925, 0.8675 and 1 on each side: 17 rows.
 
