@@ -13,7 +13,7 @@ from .. import arrays
 from ..errors import MeshError
 from . import smooth as refine_smooth
 from .faces import corner_angles, min_corner_angle
-from .tables import _SHIFT, edge_keys
+from .tables import _SHIFT, edge_keys, key_vertices
 from .weights import csr_matrix, vertex_weights
 
 
@@ -107,6 +107,31 @@ def _points_between(table, key, s0, s1):
     return sid.tolist(), seg.tolist()
 
 
+def _sides(work, table, a, b, src, cwa, cwb, use=None):
+    """Carrier key (w, m) (-1: none) and parameters of both ends of the sides ``(a, b)`` (m, w) of m
+    polygons of source faces ``src`` (m,), their ends' corner weights ``cwa``, ``cwb`` (m, w, 4) and
+    ``use`` (m, w) the sides that exist (default all); also whether each polygon has carrier points
+    strictly inside a side (m,). Only the sides with both ends on the table's carriers (a carrier
+    point, or an end of its base edge) are looked at: no other side can hold points (the others get
+    key -1, which :func:`_polygon` treats as an edge without points)."""
+    m, w = a.shape
+    ends = np.zeros(work.n + len(work.pos), bool)
+    lo, hi = key_vertices(table.distinct)
+    ends[lo] = ends[hi] = True
+    ends[table[2]] = True
+    af, bf = a.T.reshape(-1), b.T.reshape(-1)
+    look = ends[af] & ends[bf]
+    if use is not None:
+        look &= use.T.reshape(-1)
+    sel = np.flatnonzero(look)
+    j, i = sel % m, sel // m
+    key, sa, sb = np.full(w * m, -1, np.int64), np.zeros(w * m), np.zeros(w * m)
+    key[sel], sa[sel], sb[sel] = _edge_carriers(work, af[sel], bf[sel], src[j], cwa[j, i], cwb[j, i])
+    need = np.zeros(m, bool)
+    need[j[_inside(table, key[sel], sa[sel], sb[sel]) > 0]] = True
+    return key.reshape(w, m), sa.reshape(w, m), sb.reshape(w, m), need
+
+
 def insert_hanging(work, p):
     """Put into the polygons ``p`` the new vertices earlier fields made on their sides (a face next to
     an earlier field's faces has them hanging on its shared base edges) before a field cuts them, so
@@ -117,28 +142,23 @@ def insert_hanging(work, p):
     from .cutpoly import K, _next
 
     pn, pv, pcw, src = work.pn[p], work.pv[p], work.pcw[p], work.psrc[p]
-    nxt = _next(pn)
+    w = int(pn.max())
+    nxt = _next(pn)[:, :w]
     rows = np.arange(len(p))[:, None]
-    valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
-    info, need = [], np.zeros(len(p), bool)
-    for i in range(int(pn.max())):
-        use = valid[:, i]
-        a, b = np.where(use, pv[:, i], 0), np.where(use, pv[rows[:, 0], nxt[:, i]], 0)
-        key, sa, sb = _edge_carriers(work, a, b, src, pcw[:, i], pcw[rows[:, 0], nxt[:, i]])
-        key = np.where(use, key, -1)
-        need |= _inside(table, key, sa, sb) > 0
-        info.append((key, sa, sb))
+    use = np.arange(pv.shape[1])[None, :w] < pn[:, None]
+    a, b = np.where(use, pv[:, :w], 0), np.where(use, pv[rows, nxt], 0)
+    key, sa, sb, need = _sides(work, table, a, b, src, pcw[:, :w], pcw[rows, nxt], use)
     if not need.any():
         return p
     new_v, new_n, new_c, owners = [], [], [], []
     for q in np.flatnonzero(need).tolist():
         k = int(pn[q])
         corners = [(int(pv[q, i]), pcw[q, i]) for i in range(k)]
-        sides = [(int(info[i][0][q]), float(info[i][1][q]), float(info[i][2][q])) for i in range(k)]
+        sides = list(zip(key[:k, q].tolist(), sa[:k, q].tolist(), sb[:k, q].tolist()))
         ids, cws, side = _polygon(table, corners, sides)
         if len(ids) > K - 2:  # too many corners for the working arrays: its triangles instead
-            pieces = [[ids[c] for c in t] for t in _triangulate(work.X(np.asarray(ids, np.int64)), side)]
-            weights = [[cws[c] for c in t] for t in _triangulate(work.X(np.asarray(ids, np.int64)), side)]
+            tris = _triangulate(work.X(np.asarray(ids, np.int64)), side)
+            pieces, weights = [[ids[c] for c in t] for t in tris], [[cws[c] for c in t] for t in tris]
         else:
             pieces, weights = [ids], [cws]
         for ids_, cws_ in zip(pieces, weights):
@@ -161,6 +181,27 @@ def insert_hanging(work, p):
     return np.concatenate([p[~need], np.arange(first, len(work.pn))])
 
 
+def _ring_polygons(work, table, ring):
+    """``(face, ids, cws, side, -1)`` of the transition ring's faces with their sides' carrier points."""
+    fv, fs = work.fv, work.fs
+    size = fs[ring + 1] - fs[ring]
+    at = arrays.ranges(fs[ring], size)
+    nxt = at + 1
+    nxt[np.cumsum(size) - 1] = fs[ring]
+    va, vb = fv[at], fv[nxt]
+    keys = edge_keys(va, vb).tolist()
+    sa, sb = (va > vb).astype(float).tolist(), (va < vb).astype(float).tolist()
+    va = va.tolist()
+    eye = np.eye(4)
+    polys, o = [], 0
+    for f, k in zip(ring.tolist(), size.tolist()):
+        corners = [(va[o + c], eye[c]) for c in range(k)]
+        sides = list(zip(keys[o : o + k], sa[o : o + k], sb[o : o + k]))
+        polys.append((f,) + _polygon(table, corners, sides) + (-1,))
+        o += k
+    return polys
+
+
 def repair_hanging(work):
     """Triangulate, with the new vertices on their sides, the faces and working triangles not cut."""
     table = _carrier_table(work)
@@ -168,52 +209,40 @@ def repair_hanging(work):
         return
     t = np.flatnonzero(work.alive)
     tv, src, tcw = work.tv[t], work.tsrc[t], work.tcw[t]
+    roll = [1, 2, 0]
+    key, sp, sq, need = _sides(work, table, tv, tv[:, roll], src, tcw, tcw[:, roll])
     polys = []  # (source face, vertex ids, corner weights (k, 4), side of each polygon edge start)
-    need = np.zeros(len(t), bool)
-    info = []
-    for e in range(3):
-        p, q = tv[:, e], tv[:, (e + 1) % 3]
-        key, sp, sq = _edge_carriers(work, p, q, src, tcw[:, e], tcw[:, (e + 1) % 3])
-        need |= _inside(table, key, sp, sq) > 0
-        info.append((key, sp, sq))
-    for i in np.flatnonzero(need).tolist():
+    hit = np.flatnonzero(need)
+    sides3 = zip(key[:, hit].T.tolist(), sp[:, hit].T.tolist(), sq[:, hit].T.tolist())
+    for i, (ks, ps, qs) in zip(hit.tolist(), sides3):
         corners = [(int(tv[i, e]), tcw[i, e]) for e in range(3)]
-        sides = [(int(info[e][0][i]), float(info[e][1][i]), float(info[e][2][i])) for e in range(3)]
-        polys.append((int(src[i]),) + _polygon(table, corners, sides) + (int(t[i]),))
+        polys.append((int(src[i]),) + _polygon(table, corners, list(zip(ks, ps, qs))) + (int(t[i]),))
     work.alive[t[need]] = False
     ring = _transition_faces(work, table)
-    fv, fs = work.fv, work.fs
-    for f in ring.tolist():
-        vs = fv[fs[f] : fs[f + 1]]
-        k = len(vs)
-        corners = [(int(vs[c]), np.eye(4)[c]) for c in range(k)]
-        sides = []
-        for c in range(k):
-            a, b = int(vs[c]), int(vs[(c + 1) % k])
-            sides.append((int(edge_keys(np.int64(a), np.int64(b))), float(a > b), float(a < b)))
-        polys.append((f,) + _polygon(table, corners, sides) + (-1,))
+    polys += _ring_polygons(work, table, ring)
     work.ring = ring
     if ring.size:
         work.faces = arrays.merge_sorted(work.faces, ring)
-    new_v, new_s, new_c, new_i = [], [], [], []
-    init = dict(zip(t[need].tolist(), work.tinit[t[need]].tolist()))
-    for f, ids, cws, side, parent in polys:
-        P = work.X(np.asarray(ids, np.int64))
-        for tri in _triangulate(P, side):
-            new_v.append([ids[c] for c in tri])
-            new_c.append(np.stack([cws[c] for c in tri]))
-            new_s.append(f)
-            new_i.append(init.get(parent, -1))
     work.changed = arrays.sorted_unique(
         np.concatenate([work.changed, np.asarray([p[0] for p in polys], np.int64)])
     )
-    if new_v:
-        work._append_tris(
-            np.asarray(new_v, np.int64),
-            np.asarray(new_s, np.int64),
-            np.asarray(new_c),
-            np.asarray(new_i, np.int64),
-        )
+    if not polys:
+        return
+    init = dict(zip(t[need].tolist(), work.tinit[t[need]].tolist()))
+    all_ids = np.asarray([v for p in polys for v in p[1]], np.int64)
+    P_all = work.X(all_ids)
+    corners, new_s, new_i, o = [], [], [], 0
+    for f, ids, _cws, side, parent in polys:
+        k = len(ids)
+        tris = _triangulate(P_all[o : o + k], side)
+        corners += [(o + a, o + b, o + c) for a, b, c in tris]
+        new_s += [f] * len(tris)
+        new_i += [init.get(parent, -1)] * len(tris)
+        o += k
+    if corners:
+        idx = np.asarray(corners, np.int64)
+        C = np.stack([c for p in polys for c in p[2]])
+        work._append_tris(all_ids[idx], np.asarray(new_s, np.int64), C[idx], np.asarray(new_i, np.int64))
 
 
 def _polygon(table, corners, sides):
