@@ -7,6 +7,8 @@ but was not cut itself, and triangulates it with them; :func:`assemble_cut` turn
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .. import arrays
@@ -231,10 +233,14 @@ def repair_hanging(work):
     init = dict(zip(t[need].tolist(), work.tinit[t[need]].tolist()))
     all_ids = np.asarray([v for p in polys for v in p[1]], np.int64)
     P_all = work.X(all_ids)
+    Ps, o = [], 0
+    for p in polys:
+        Ps.append(P_all[o : o + len(p[1])])
+        o += len(p[1])
     corners, new_s, new_i, o = [], [], [], 0
-    for f, ids, _cws, side, parent in polys:
+    for (f, ids, _cws, side, parent), P, quality in zip(polys, Ps, _qualities(Ps)):
         k = len(ids)
-        tris = _triangulate(P_all[o : o + k], side)
+        tris = _triangulate(P, side, quality)
         corners += [(o + a, o + b, o + c) for a, b, c in tris]
         new_s += [f] * len(tris)
         new_i += [init.get(parent, -1)] * len(tris)
@@ -282,22 +288,40 @@ def _transition_faces(work, table):
     return ring
 
 
-def _triangle_quality(P):
-    """Smallest angle (radians) of every triangle ``(i, m, j)``, i < m < j, of the points ``P`` (k, 3)."""
-    k = len(P)
-    i, m, j = np.array([(i, m, j) for i in range(k) for m in range(i + 1, k) for j in range(m + 1, k)]).T
-    Pt = np.ascontiguousarray(P[np.stack([i, m, j], axis=1)].transpose(2, 1, 0))
-    q = corner_angles(Pt).min(axis=1)
-    return {(a, b, c): v for a, b, c, v in zip(i.tolist(), m.tolist(), j.tolist(), q.tolist())}
+@functools.lru_cache(maxsize=64)
+def _triples(k):
+    """Corner places (t, 3) of every triangle ``(i, m, j)``, i < m < j, of a k-gon, and their tuples."""
+    tri = [(i, m, j) for i in range(k) for m in range(i + 1, k) for j in range(m + 1, k)]
+    return np.array(tri, np.int64).reshape(-1, 3), tri
 
 
-def _triangulate(P, side):
+def _qualities(Ps):
+    """:func:`_triangulate`'s table for each polygon of ``Ps`` [(k, 3)]: the smallest angle (radians) of
+    every triangle ``(i, m, j)``, i < m < j, of its points, {(i, m, j): angle}; one pass for all."""
+    if not Ps:
+        return []
+    places, offset = [], 0
+    for P in Ps:
+        places.append(_triples(len(P))[0] + offset)
+        offset += len(P)
+    Pt = np.ascontiguousarray(np.concatenate(Ps)[np.concatenate(places)].transpose(2, 1, 0))
+    q = corner_angles(Pt).min(axis=1).tolist()
+    out, at = [], 0
+    for P in Ps:
+        tri = _triples(len(P))[1]
+        out.append(dict(zip(tri, q[at : at + len(tri)])))
+        at += len(tri)
+    return out
+
+
+def _triangulate(P, side, quality=None):
     """The triangulation of the polygon ``P`` (k, 3) with the largest smallest angle, no triangle having
     its three corners on one side (``side[j]``: the side of the edge from corner j). Dynamic programming
-    over the polygon's chords; list of corner-place triples in polygon order."""
+    over the polygon's chords; list of corner-place triples in polygon order. ``quality``: the polygon's
+    table from :func:`_qualities`, when already made."""
     k = len(P)
     on = [{side[j], side[j - 1]} for j in range(k)]  # the sides a corner lies on
-    quality = _triangle_quality(P)
+    quality = _qualities([P])[0] if quality is None else quality
     best = {}
     choice = {}
     for span in range(2, k):
