@@ -290,14 +290,18 @@ def _transition_faces(work, table):
 
 @functools.lru_cache(maxsize=64)
 def _triples(k):
-    """Corner places (t, 3) of every triangle ``(i, m, j)``, i < m < j, of a k-gon, and their tuples."""
+    """Corner places (t, 3) of every triangle ``(i, m, j)``, i < m < j, of a k-gon (in that order), and
+    ``at[i][j]``: the rows of the triangles (i, m, j), m = i + 1 .. j - 1."""
     tri = [(i, m, j) for i in range(k) for m in range(i + 1, k) for j in range(m + 1, k)]
-    return np.array(tri, np.int64).reshape(-1, 3), tri
+    at = [[[] for _ in range(k)] for _ in range(k)]
+    for r, (i, _m, j) in enumerate(tri):
+        at[i][j].append(r)
+    return np.array(tri, np.int64).reshape(-1, 3), at
 
 
 def _qualities(Ps):
     """:func:`_triangulate`'s table for each polygon of ``Ps`` [(k, 3)]: the smallest angle (radians) of
-    every triangle ``(i, m, j)``, i < m < j, of its points, {(i, m, j): angle}; one pass for all."""
+    every triangle of its points, a list in :func:`_triples` order; one pass for all."""
     if not Ps:
         return []
     places, offset = [], 0
@@ -307,10 +311,9 @@ def _qualities(Ps):
     Pt = np.ascontiguousarray(np.concatenate(Ps)[np.concatenate(places)].transpose(2, 1, 0))
     q = corner_angles(Pt).min(axis=1).tolist()
     out, at = [], 0
-    for P in Ps:
-        tri = _triples(len(P))[1]
-        out.append(dict(zip(tri, q[at : at + len(tri)])))
-        at += len(tri)
+    for rows in places:
+        out.append(q[at : at + len(rows)])
+        at += len(rows)
     return out
 
 
@@ -320,29 +323,31 @@ def _triangulate(P, side, quality=None):
     over the polygon's chords; list of corner-place triples in polygon order. ``quality``: the polygon's
     table from :func:`_qualities`, when already made."""
     k = len(P)
-    on = [{side[j], side[j - 1]} for j in range(k)]  # the sides a corner lies on
+    on = [(1 << side[j]) | (1 << side[j - 1]) for j in range(k)]  # the sides a corner lies on (bits)
     quality = _qualities([P])[0] if quality is None else quality
-    best = {}
-    choice = {}
+    at = _triples(k)[1]
+    best = [[0.0] * k for _ in range(k)]  # best[i][j]: of the chord (i, j)
+    choice = [[None] * k for _ in range(k)]
     for span in range(2, k):
         for i in range(k - span):
             j = i + span
+            both, row = on[i] & on[j], best[i]
             top, arg = -1.0, None
-            for m in range(i + 1, j):
-                if on[i] & on[m] & on[j]:
+            for m, r in zip(range(i + 1, j), at[i][j]):
+                if both & on[m]:
                     continue
-                q = quality[(i, m, j)]
+                q = quality[r]
                 if m - i > 1:
-                    q = min(q, best[(i, m)])
+                    q = min(q, row[m])
                 if j - m > 1:
-                    q = min(q, best[(m, j)])
+                    q = min(q, best[m][j])
                 if q > top:
                     top, arg = q, m
-            best[(i, j)], choice[(i, j)] = top, arg
+            row[j], choice[i][j] = top, arg
     out, stack = [], [(0, k - 1)]
     while stack:
         i, j = stack.pop()
-        m = choice[(i, j)]
+        m = choice[i][j]
         if m is None:
             raise MeshError("a face of the transition ring cannot be triangulated (degenerate)")
         out.append((i, m, j))
