@@ -56,6 +56,11 @@ so wall is up to 2x CPU): the aligned plan alone on 50k 98.2 -> 92.4 ms CPU (bes
 on 1M 98.7 -> 90.8, bisection 32-33 in both; the 10 wrinkles of the Apply Aging head within the noise
 (400 -> 406 ms CPU best, refine stage 390 -> 348 ms wall). What is left is spread: the pieces and
 crossings of the two cuts, the transition ring, the fans and flips.
+A fourth round, in the transition ring's repair (byte-identical plans: all polygon sides looked at in one
+pass and only those with both ends on carriers, the triangulations' angle tables in one pass and
+their dynamic programme on nested lists), the two files' runs in turn, CPU best, load 2.4-3.4: on 50k
+insert_hanging 4.6 -> 3.1 ms and repair_hanging 9.8 -> 5.5 (aligned plan 91 -> 84); the hm08 presets
+(46 lines) 161 -> 84 and 162 -> 82 ms; ten lines on hm08 62 -> 23 and 110 -> 42 ms.
 """
 
 from __future__ import annotations
