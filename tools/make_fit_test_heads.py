@@ -4,6 +4,7 @@
     .venv/bin/python tools/make_fit_test_heads.py heads [NAME ...]  # tests/data/fit_head_*.npz
     .venv/bin/python tools/make_fit_test_heads.py masks      # headaging_addon/core/fit/hm08_masks.npz
     .venv/bin/python tools/make_fit_test_heads.py prior      # headaging_addon/core/fit/hm08_prior.npz
+    .venv/bin/python tools/make_fit_test_heads.py sampling [SEED]  # prints the fit's errors per remesh
 
 All read ``$HEADAGING_SHARED/assets/hm08`` (default ``../shared``); *prior* also ``assets/mpfb2``.
 
@@ -34,6 +35,11 @@ converted to metres, +Z up, face toward -Y, turned by a few degrees and moved. S
 true positions of the 38 hm08 landmarks carried through the same transform (the derived head's
 own landmark vertices), in ``tests/data/fit_head_<name>.npz`` (float32 positions, int32
 triangles); ``tests/data/README.md`` lists them.
+
+*sampling*: the robustness of the fit to how a head is sampled (never run by the tests): each
+derived head remeshed with every one of ``VARIANTS`` (other ratios, turns, shifts than
+``HEADS``), or with two random variants per head from ``SEED``, fitted with the prior without
+that head's own key; prints each variant's median and worst landmark error.
 """
 
 from __future__ import annotations
@@ -223,10 +229,88 @@ def make_prior(out=REPO / "headaging_addon" / "core" / "fit" / "hm08_prior.npz")
     print(f"wrote {out}: {len(modes)} modes")
 
 
+def remeshed_head(source, ratio, degrees, shift, marks, landmark_names):
+    """The derived head ``head_<source>.obj`` remeshed (:func:`_remesh`, ``ratio``), in metres, +Z
+    up, turned by ``degrees`` (about x, y, z) and moved by ``shift`` (m). Returns ``(V (n, 3),
+    F (m, 3), L (38, 3))``, ``L`` the true positions of ``landmark_names`` (``marks``: name ->
+    hm08 vertex) through the same transform."""
+    from headaging_addon.core.objfile import read_obj
+
+    r = read_obj(str(SHARED / f"head_{source}.obj"))
+    V, F = _remesh(r.V, r.face_verts, r.face_starts, ratio)
+    to_z_up = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # (x, y, z) -> (x, -z, y)
+    R = _rotation(degrees) @ to_z_up
+    t = np.array(shift)
+    return 0.1 * V @ R.T + t, F, 0.1 * r.V[[marks[k] for k in landmark_names]] @ R.T + t
+
+
+#: the prior's key left out for each source head (its ethnicity and gender, young)
+LEAVE_OUT = {
+    "caucasian_female_young": "$md-$ca-$fe-$yn",
+    "caucasian_male_old": "$md-$ca-$ma-$yn",
+    "asian_male_young": "$md-$as-$ma-$yn",
+    "caucasian_male_young": "$md-$ca-$ma-$yn",
+    "caucasian_female_old": "$md-$ca-$fe-$yn",
+}
+#: the sampling check's variants (ratio, degrees, shift m), each applied to every source head
+VARIANTS = (
+    (0.18, (-6.0, 4.0, 2.0), (0.05, 0.0, 1.0)),
+    (0.5, (2.0, -6.0, -5.0), (-0.04, 0.03, 1.4)),
+    (0.26, (7.0, 1.0, 4.0), (0.0, -0.02, 0.95)),
+)
+
+
+def random_variants(seed, count=2):
+    """``count`` variants per source head from ``seed``: ratio in 0.15-0.6, angles up to 8 degrees,
+    shifts up to 5 cm across and 0.8-1.5 m up. Returns ``[(source, ratio, degrees, shift)]``."""
+    rng = np.random.default_rng(seed)
+    return [
+        (
+            src,
+            round(float(rng.uniform(0.15, 0.6)), 2),
+            tuple(np.round(rng.uniform(-8, 8, 3), 1)),
+            (*np.round(rng.uniform(-0.05, 0.05, 2), 3), round(float(rng.uniform(0.8, 1.5)), 2)),
+        )
+        for src in LEAVE_OUT
+        for _ in range(count)
+    ]
+
+
+def check_sampling(seed=None):
+    """The fit's robustness to how a head is sampled: every source head remeshed with each of
+    :data:`VARIANTS` (or :func:`random_variants` of ``seed``), fitted with the prior without its
+    own key (leave-one-out); prints the median and worst landmark error (mm) per variant."""
+    from headaging_addon.core import landmarks as lm
+    from headaging_addon.core import mesh
+    from headaging_addon.core.fit import fit_landmarks
+    from headaging_addon.core.fit.pipeline import FitError
+    from headaging_addon.core.fit.prior import load_prior
+
+    marks = lm.load_hm08_defaults()
+    names = list(marks)
+    todo = random_variants(seed) if seed is not None else [(s, *v) for s in LEAVE_OUT for v in VARIANTS]
+    worst = []
+    for source, ratio, degrees, shift in todo:
+        V, F, L = remeshed_head(source, ratio, degrees, shift, marks, names)
+        try:
+            found = fit_landmarks(V, *mesh.faces_from_array(F), prior=load_prior().without(LEAVE_OUT[source]))
+            found, note = found.landmarks, ""
+        except FitError as e:
+            found, note = e.report["landmarks"], f" uncertain: {', '.join(e.report['uncertain'])}"
+        err = {k: 1000 * np.linalg.norm(np.array(found[k]["position"]) - L[i]) for i, k in enumerate(names)}
+        k = max(err, key=err.get)
+        worst.append(err[k])
+        print(
+            f"{source:24s} ratio {ratio:.2f} {degrees}: median {np.median(list(err.values())):.2f} "
+            f"worst {err[k]:.2f} ({k}){note}",
+            flush=True,
+        )
+    print(f"{sum(w <= 5.0 for w in worst)} of {len(worst)} with worst <= 5 mm")
+
+
 def make_heads(out_dir=REPO / "tests" / "data", names=None):
     """Write ``fit_head_<name>.npz`` for the heads ``names`` (default: all of :data:`HEADS`)."""
     from headaging_addon.core import landmarks as lm
-    from headaging_addon.core.objfile import read_obj
 
     marks = lm.load_hm08_defaults()
     landmark_names = list(marks)
@@ -236,13 +320,7 @@ def make_heads(out_dir=REPO / "tests" / "data", names=None):
     for key, (source, ratio, degrees, shift) in HEADS.items():
         if names and key not in names:
             continue
-        r = read_obj(str(SHARED / f"head_{source}.obj"))
-        V, F = _remesh(r.V, r.face_verts, r.face_starts, ratio)
-        to_z_up = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # (x, y, z) -> (x, -z, y)
-        R = _rotation(degrees) @ to_z_up
-        t = np.array(shift)
-        Vm = 0.1 * V @ R.T + t
-        L = 0.1 * r.V[[marks[k] for k in landmark_names]] @ R.T + t
+        Vm, F, L = remeshed_head(source, ratio, degrees, shift, marks, landmark_names)
         path = out_dir / f"fit_head_{key}.npz"
         np.savez_compressed(
             path,
@@ -265,5 +343,7 @@ if __name__ == "__main__":
         make_masks()
     elif what == "prior":
         make_prior()
+    elif what == "sampling":
+        check_sampling(int(sys.argv[2]) if len(sys.argv) > 2 else None)
     else:
-        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior")
+        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior|sampling [SEED]")
