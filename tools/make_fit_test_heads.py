@@ -64,6 +64,9 @@ HEADS = {
     "male_young": ("caucasian_male_young", 0.35, (5.0, 3.0, -4.0), (-0.02, -0.04, 1.2)),
     # added with the shape prior, never used to develop it: old (no old mode in the prior)
     "female_old": ("caucasian_female_old", 0.27, (-3.0, -4.0, 5.0), (0.01, 0.03, 1.0)),
+    # two of the sampling check's VARIANTS, where the worst error exceeds 5 mm (ear lobe, mouth corner)
+    "female_old_coarse": ("caucasian_female_old", 0.18, (-6.0, 4.0, 2.0), (0.05, 0.0, 1.0)),
+    "asian_male_fine": ("asian_male_young", 0.5, (2.0, -6.0, -5.0), (-0.04, 0.03, 1.4)),
 }
 
 
