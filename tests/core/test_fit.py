@@ -169,8 +169,8 @@ def test_worst_error_with_the_shipped_prior(fits):
 def test_remeshed_heads_landmark_worst_error_leave_one_out(fits_leave_one_out):
     """Issue 12's target, worst <= 5 mm on every head, with the prior that lacks the head's own
     key. Measured median / worst mm: female_young 0.81 / 4.67 (g), male_old 0.78 / 4.76 (go),
-    asian_male 1.24 / 4.90 (ch), male_young 0.54 / 2.70 (g), female_old 0.61 / 4.84 (sba); the
-    same heads remeshed again at other ratios and angles (not stored): worst 2.55-4.84."""
+    asian_male 1.24 / 4.90 (ch), male_young 0.54 / 2.70 (g), female_old 0.61 / 4.84 (sba). The
+    same heads sampled otherwise do not all hold it (test_fit_sampling.py)."""
     assert max(worst_mm(fits_leave_one_out, name) for name in HEADS) <= 5.0
 
 
