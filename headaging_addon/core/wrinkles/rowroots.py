@@ -96,7 +96,7 @@ def _nearest_crossing(p0, p1, m, c, u):
     r0 = np.sqrt(np.einsum("ij,ij->i", p0, p0))
     e = (r0 - np.abs(c)) * (r0 + np.abs(c))
     s0, s1 = np.einsum("ij,ij->i", m, p0), np.einsum("ij,ij->i", m, p1)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # out of [0, 1]: dropped below
         disc = b * b - 4.0 * a * e
         q = -0.5 * (b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
         cands = [np.where(disc >= 0.0, q / a, np.nan), np.where(disc >= 0.0, e / q, np.nan)]
