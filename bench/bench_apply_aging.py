@@ -15,7 +15,9 @@ and the ratio against a baseline measured in the same run: one bmesh round trip
 Measured (core plan of the 68k head alone, the two trees' runs in turn, load about 4): after issue 14's
 third speed round (exact row crossings, no OpenBLAS threads, fewer numpy calls in the cut) the aligned
 plan 400 -> 406 ms CPU best of 12 (median 491 -> 530: within this machine's noise), bisection 214;
-this bench in the same session: aligned 712-895 ms, bisection 481-805 ms (load 3.5-4).
+this bench in the same session: aligned 712-895 ms, bisection 481-805 ms (load 3.5-4). After the
+fourth round (the hanging-point repair over all sides at once), load about 3: 68k head aligned 439 ms
+(core 368, Blender side 70), bisection 400 (core 257, Blender side 142); 50k head 454 against 398 ms.
 """
 
 import sys
