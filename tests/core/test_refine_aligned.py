@@ -201,7 +201,8 @@ def test_many_overlapping_bands_stay_conforming(planned, width):
     T = aging.plan.face_verts.reshape(-1, 3)
     area = np.linalg.norm(np.cross(V2[T[:, 1]] - V2[T[:, 0]], V2[T[:, 2]] - V2[T[:, 0]]), axis=1)
     assert area.min() > 0
-    # measured: 10987 (width 0.015) and 3112 (0.08) vertices, the bisection 325553 and 16041
+    # measured: 15272 (width 0.015) and 4345 (0.08) vertices with the shading rows (10987 and 3112
+    # before them), the bisection 325553 and 16041
     assert aging.plan.n_new_verts < (40_000 if width < 0.05 else 8_000)
     assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.285 and 0.90
 
@@ -282,7 +283,7 @@ def test_overlapping_wide_bands_of_different_lines_are_cut_aligned(planned):
     _, _, base = cmesh.unique_edges(m.face_verts, m.face_starts)
     assert counts.max() == 2 and (counts == 1).sum() == (base == 1).sum()
     assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.227
-    assert aging.plan.n_new_verts < 10_000  # measured 7665
+    assert aging.plan.n_new_verts < 10_000  # measured 9545 with the shading rows (7665 before them)
 
 
 def test_cut_defect_names_repeated_corners_and_doubled_edges(planned):
