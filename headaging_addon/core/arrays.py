@@ -141,3 +141,17 @@ def unique_ints(keys, bound):
     if bound <= np.iinfo(np.int32).max:
         return np.unique(keys.astype(np.int32)).astype(np.int64)
     return np.unique(keys)
+
+
+#: rows per matrix-vector product in :func:`dot_rows` (a multiple of 4: the kernel's blocks)
+DOT_CHUNK = 2048
+
+
+def dot_rows(D, t):
+    """(k,) dot products of the rows of ``D`` (k, 3) with ``t`` (3,), as ``D @ t`` bit for bit, taken
+    ``DOT_CHUNK`` rows at a time. OpenBLAS runs a product of more than 9216 elements on its threads,
+    which then spin on a core long after it; below that it runs on the caller's thread, with the same
+    kernel on every row."""
+    if len(D) <= DOT_CHUNK:
+        return D @ t
+    return np.concatenate([D[i : i + DOT_CHUNK] @ t for i in range(0, len(D), DOT_CHUNK)])

@@ -139,10 +139,7 @@ def band_targets(spec, line, X, verts, dist, h, h_band, d=None):
     profile are still cut down by the target of their other end.
     """
     d = line.closest(X)[0] if d is None else d  # straight distances of X when known
-    start, end = line.P[0], line.P[-1]
-    t0 = line.seg[0] / max(line.seglen[0], 1e-300)
-    t1 = line.seg[-1] / max(line.seglen[-1], 1e-300)
-    beyond = np.maximum((start - X) @ t0, (X - end) @ t1)  # distance past the plane across an end
+    beyond = line.past_ends(X)  # distance past the plane across an end
     needs = (d < spec.width + h_band) & (beyond < h_band)
     steep = dist[needs] <= spec.groove_fraction * spec.width + h
     return verts[needs], np.where(steep, spec.target_edge, spec.shoulder_edge)

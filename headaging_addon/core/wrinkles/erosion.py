@@ -67,7 +67,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from .. import surface as _s
-from ..arrays import sorted_places
+from ..arrays import dot_rows, sorted_places
 
 PROFILES = ("crease", "sine")
 
@@ -194,6 +194,16 @@ class Polyline:
         foot = np.take(self.P, s, axis=0) + ub[:, None] * np.take(self.seg, s, axis=0)
         tangent = np.take(self._tangent, s, axis=0)
         return np.sqrt(d2), foot, np.take(self.cum, s) + ub * np.take(self.seglen, s), tangent
+
+    def end_tangents(self):
+        """``(t0, t1)`` (3,) unit directions of the first and the last segment."""
+        return self.seg[0] / max(self.seglen[0], 1e-300), self.seg[-1] / max(self.seglen[-1], 1e-300)
+
+    def past_ends(self, X):
+        """(q,) how far the points ``X`` (q, 3) lie beyond the plane across either end of the line
+        (along its end tangents; negative between the two planes)."""
+        t0, t1 = self.end_tangents()
+        return np.maximum(dot_rows(self.P[0] - X, t0), dot_rows(X - self.P[-1], t1))
 
     def tracker(self):
         """A :class:`NearestTracker` of this line (for points that move a little between calls)."""

@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import mesh as _mesh
 from .. import surface as _s
-from ..arrays import ranges, unique_inverse
+from ..arrays import dot_rows, ranges, unique_inverse
 from ..refine.cut import CutField, plan_cut_refinement
 from . import erosion as _e
 from . import path as _path
@@ -52,7 +52,6 @@ ALONG_ASPECT = 6.0
 #: (tests/core/test_crease_shading.py)
 MAX_ROW_GAP = 0.2
 SNAP_ALONG = 0.3
-ALONG_CHUNK = 2048  # rows per matrix-vector product (a multiple of 4: the kernel's blocks)
 
 
 @lru_cache(maxsize=64)
@@ -218,29 +217,18 @@ class LineField:
         return np.where(side >= 0, d, -d), (s, ub, end, seg)
 
 
-def _along(D, t):
-    """(k,) dot products of the rows of ``D`` (k, 3) with ``t`` (3,): the matrix-vector product taken
-    ``ALONG_CHUNK`` rows at a time. OpenBLAS runs a product of more than 9216 elements on its
-    threads, which then spin on a core long after it; below that it runs on the caller's thread, with
-    the same kernel on every row (the values are those of the one product, bit for bit)."""
-    if len(D) <= ALONG_CHUNK:
-        return D @ t
-    return np.concatenate([D[i : i + ALONG_CHUNK] @ t for i in range(0, len(D), ALONG_CHUNK)])
-
-
 class ArcField:
     """Arc length along a wrinkle line, continued straight past its ends: ``field(X (k, 3)) -> (k,)``."""
 
     def __init__(self, line):
         self.line = line
-        self.t0 = line.seg[0] / max(line.seglen[0], 1e-300)
-        self.t1 = line.seg[-1] / max(line.seglen[-1], 1e-300)
+        self.t0, self.t1 = line.end_tangents()
 
     def __call__(self, X):
         line = self.line
         arc = line.closest(X)[2]
-        arc = np.where(arc <= 0.0, _along(X - line.P[0], self.t0), arc)
-        return np.where(arc >= line.length, line.length + _along(X - line.P[-1], self.t1), arc)
+        arc = np.where(arc <= 0.0, dot_rows(X - line.P[0], self.t0), arc)
+        return np.where(arc >= line.length, line.length + dot_rows(X - line.P[-1], self.t1), arc)
 
 
 def along_cut_field(spec, line, rows, surface):
@@ -287,9 +275,7 @@ def line_cut_field(surface, spec, line, path_faces, band_verts):
     faces = _s.faces_around(surface, band_verts)
     owner, corners = _s.face_corners(surface, faces)
     X = surface.V[corners]
-    t0 = line.seg[0] / max(line.seglen[0], 1e-300)
-    t1 = line.seg[-1] / max(line.seglen[-1], 1e-300)
-    beyond = np.maximum(_along(line.P[0] - X, t0), _along(X - line.P[-1], t1))
+    beyond = line.past_ends(X)
     beside = np.bincount(owner, weights=beyond < 0, minlength=len(faces)) > 0
     t, snap, _, snap0 = profile_rows(
         spec.profile, float(spec.groove), float(spec.carve), float(spec.resolution)
