@@ -268,7 +268,7 @@ class CutWork:
             ks = level[rep].tolist()
             line = {k: ((self._batch, k),) for k in set(ks)}  # one tuple per level, shared
             own = dict(zip(range(base, base + len(rep)), map(line.__getitem__, ks)))
-        self._mark_on_line(np.zeros(0, np.int64))  # (covering every vertex so far)
+        self._mark_on_line()  # (grown to cover every vertex so far)
         both = np.flatnonzero(self.on_line[lo[rep]] & self.on_line[hi[rep]])
         for g, x, y in zip(both.tolist(), lo[rep[both]].tolist(), hi[rep[both]].tolist()):
             ly = labels[y]  # on a line through both ends: on it too
@@ -283,8 +283,10 @@ class CutWork:
         out[order], u_row[order] = base + group, u[group]
         return out, u_row
 
-    def _mark_on_line(self, ids):
-        """Note that the vertices ``ids`` have labels (:attr:`on_line`, grown to cover every vertex)."""
+    def _mark_on_line(self, ids=None):
+        """Note that the vertices ``ids`` (default none) have labels (:attr:`on_line`, grown to cover
+        every vertex)."""
+        ids = np.zeros(0, np.int64) if ids is None else ids
         size = max(self.n + len(self.pos), int(ids.max(initial=-1)) + 1)
         if size > len(self.on_line):
             grow = max(size - len(self.on_line), len(self.on_line) // 4)

@@ -232,11 +232,7 @@ def repair_hanging(work):
         return
     init = dict(zip(t[need].tolist(), work.tinit[t[need]].tolist()))
     all_ids = np.asarray([v for p in polys for v in p[1]], np.int64)
-    P_all = work.X(all_ids)
-    Ps, o = [], 0
-    for p in polys:
-        Ps.append(P_all[o : o + len(p[1])])
-        o += len(p[1])
+    Ps = np.split(work.X(all_ids), np.cumsum([len(p[1]) for p in polys])[:-1])
     corners, new_s, new_i, o = [], [], [], 0
     for (f, ids, _cws, side, parent), P, quality in zip(polys, Ps, _qualities(Ps)):
         k = len(ids)

@@ -193,7 +193,8 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, crow, cw):
     seq = ids[rows, flat]
     # a corner that is also the crossing next to it appears twice in a row: keep it once
     k = np.arange(len(rows))
-    prev = np.where(k > (np.cumsum(count) - count)[rows], k - 1, (np.cumsum(count) - 1)[rows])
+    start = np.cumsum(count) - count  # each piece's first place in seq
+    prev = np.where(k > start[rows], k - 1, (start + count - 1)[rows])
     once = (seq != seq[prev]) | (count[rows] == 1)
     rows, flat, seq = rows[once], flat[once], seq[once]
     count = np.bincount(rows, minlength=P)
