@@ -188,7 +188,7 @@ class CutWork:
             moved = np.flatnonzero(slid != phi)  # (these vertices moved onto a level)
             phi, X[moved] = slid, self.X(ids[moved])
         before = phi
-        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, ids, X))
+        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, valid, inv, X))
         if field.constrain:
             moved = np.flatnonzero(phi != before)
             self.snapped[self._batch] = (ids[moved], phi[moved])
@@ -255,10 +255,7 @@ class CutWork:
         """Ids and fractions of the crossings (side lo-hi, level; every key of one pass at once): one
         new vertex per key, in key order; ``u_of(first)`` gives the fractions of the first rows of the
         keys (sorted by key)."""
-        order = np.lexsort((level, hi, lo))
-        first = np.ones(len(order), bool)
-        ls, hs, ks = lo[order], hi[order], level[order]
-        first[1:] = (ls[1:] != ls[:-1]) | (hs[1:] != hs[:-1]) | (ks[1:] != ks[:-1])
+        order, first = _key_order(lo, hi, level, self.n + len(self.pos))
         group = np.cumsum(first) - 1
         rep = order[first]
         base = self.n + len(self.pos)
@@ -312,6 +309,26 @@ class CutWork:
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
 
 
+def _key_order(lo, hi, level, bound):
+    """``np.lexsort((level, hi, lo))`` of the keys (side lo-hi, ids below ``bound``; level), and (k,)
+    whether each key in that order differs from the one before: one stable sort of one int64 key
+    where the three fit in one."""
+    span = int(level.max(initial=0)) + 1
+    if not len(lo) or bound * bound * span >= 1 << 62:
+        order = np.lexsort((level, hi, lo))
+        ls, hs, ks = lo[order], hi[order], level[order]
+        first = np.ones(len(order), bool)
+        first[1:] = (ls[1:] != ls[:-1]) | (hs[1:] != hs[:-1]) | (ks[1:] != ks[:-1])
+        return order, first
+    key = (lo * bound + hi) * span + level
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.empty(len(order), bool)
+    first[0] = True
+    np.not_equal(ks[1:], ks[:-1], out=first[1:])
+    return order, first
+
+
 def regula_falsi(field, A, D, c, fa, fb):
     """Where ``field`` reaches ``c`` (k,) on the segments ``A + u D`` (A, D (k, 3)), the values at
     their ends minus ``c`` being ``fa`` and ``fb`` (opposite signs): ``(u (k,), |field - c|)`` after
@@ -351,18 +368,16 @@ def _without_jumps(work, bound, p, valid, ids, inv, phi, X):
     return p, valid, kept, inv, phi[at], X[at]
 
 
-def _longest_sides(work, p, ids, X):
-    """(len(ids),) the longest side of the polygons ``p`` at each of their corners ``ids`` (sorted,
-    at ``X``)."""
-    pv, pn = work.pv[p], work.pn[p]
-    k = np.arange(pv.shape[1])[None, :]
-    valid = k < pn[:, None]
-    nxt = np.take_along_axis(pv, np.where(k + 1 < pn[:, None], k + 1, 0), axis=1)[valid]
-    at_a, at_b = np.searchsorted(ids, pv[valid]), np.searchsorted(ids, nxt)
-    length = np.linalg.norm(X[at_a] - X[at_b], axis=1)
-    h = np.zeros(len(ids))
-    np.maximum.at(h, at_a, length)
-    np.maximum.at(h, at_b, length)
+def _longest_sides(work, p, valid, inv, X):
+    """(len(X),) the longest side of the polygons ``p`` at each of their distinct corners (positions
+    ``X``; ``inv`` maps the polygons' corners, ``valid`` (m, w) row by row, to them)."""
+    corner = np.zeros(valid.shape, np.int64)
+    corner[valid] = inv
+    after = np.take_along_axis(corner, cutpoly._next(work.pn[p], valid.shape[1]), axis=1)[valid]
+    length = lengths(np.take(X, inv, axis=0), np.take(X, after, axis=0))
+    h = np.zeros(len(X))
+    np.maximum.at(h, inv, length)
+    np.maximum.at(h, after, length)
     return h
 
 

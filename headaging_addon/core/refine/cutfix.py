@@ -126,12 +126,30 @@ def _sides(work, table, a, b, src, cwa, cwb, use=None):
     if use is not None:
         look &= use.T.reshape(-1)
     sel = np.flatnonzero(look)
+    sel = sel[_on_one_carrier(work, table, np.take(af, sel), np.take(bf, sel))]
     j, i = sel % m, sel // m
     key, sa, sb = np.full(w * m, -1, np.int64), np.zeros(w * m), np.zeros(w * m)
     key[sel], sa[sel], sb[sel] = _edge_carriers(work, af[sel], bf[sel], src[j], cwa[j, i], cwb[j, i])
     need = np.zeros(m, bool)
     need[j[_inside(table, key[sel], sa[sel], sb[sel]) > 0]] = True
     return key.reshape(w, m), sa.reshape(w, m), sb.reshape(w, m), need
+
+
+def _on_one_carrier(work, table, a, b):
+    """(k,) bool: whether the sides ``a``-``b`` may lie on one base edge holding carrier points: two new
+    vertices on one carrier, a new vertex and an end of its carrier, or two base vertices whose edge
+    has points (a side failing this has none strictly inside; :func:`_edge_carriers` decides the rest)."""
+    n = work.n
+    an, bn = a >= n, b >= n
+    ca = np.take(work.carrier, np.where(an, a - n, 0), axis=0)
+    cb = np.take(work.carrier, np.where(bn, b - n, 0), axis=0)
+    same = (ca[:, 0] == cb[:, 0]) & (ca[:, 1] == cb[:, 1]) & (ca[:, 0] >= 0)
+    a_end = (ca[:, 0] == b) | (ca[:, 1] == b)
+    b_end = (cb[:, 0] == a) | (cb[:, 1] == a)
+    ok = np.where(an, np.where(bn, same, a_end), np.where(bn, b_end, False))
+    base = np.flatnonzero(~an & ~bn)
+    ok[base] = arrays.in_sorted(edge_keys(a[base], b[base]), table.distinct)
+    return ok
 
 
 def insert_hanging(work, p):

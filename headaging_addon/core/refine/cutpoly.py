@@ -100,8 +100,8 @@ def cut_polygons(work, field, levels, p, ph):
         return p[:0]
     p, ph, pn, valid, k_lo, ncut = p[hit], ph[hit], pn[hit], valid[hit], k_lo[hit], ncut[hit]
     kp = int(pn.max())  # the widest polygon here: the arrays need no more columns
-    ph, valid = ph[:, :kp], valid[:, :kp]
-    pv, pcw = work.pv[p][:, :kp], work.pcw[p][:, :kp]
+    ph, valid = np.ascontiguousarray(ph[:, :kp]), valid[:, :kp]
+    pv, pcw = work.pv[p, :kp], work.pcw[p, :kp]
     nxt = _next(pn)[:, :kp]
     rows = np.arange(len(p))[:, None]
     b, pb = pv[rows, nxt], ph[rows, nxt]
@@ -109,48 +109,49 @@ def cut_polygons(work, field, levels, p, ph):
     e0 = np.searchsorted(levels, np.where(valid, lo_v, np.inf), side="right")
     cnt = np.where(valid, np.searchsorted(levels, np.where(valid, hi_v, -np.inf), side="right") - e0, 0)
     cnt = np.maximum(cnt, 0)
-    q, i = np.nonzero(cnt)
-    reps = cnt[q, i]
-    q, i = np.repeat(q, reps), np.repeat(i, reps)
-    level = arrays.ranges(e0[cnt > 0], reps)
-    va, vb = pv[q, i], b[q, i]
-    fa, fb = ph[q, i], pb[q, i]
+    flat = np.flatnonzero(cnt)  # (polygon, side) places with crossings, row by row
+    reps = np.take(cnt, flat)
+    flat = np.repeat(flat, reps)
+    q = flat // kp
+    level = arrays.ranges(np.take(e0, np.flatnonzero(cnt)), reps)
+    va, vb = np.take(pv, flat), np.take(b, flat)
+    fa, fb = np.take(ph, flat), np.take(pb, flat)
+    CA = np.take(pcw.reshape(-1, 4), flat, axis=0)  # the weights of each side's two ends
+    CB = np.take(pcw.reshape(-1, 4), q * kp + np.take(nxt, flat), axis=0)
     # a level the upper end reaches exactly crosses there: that corner, no new vertex
-    at_a, at_b = fa == levels[level], fb == levels[level]
+    c = np.take(levels, level)
+    at_a, at_b = fa == c, fb == c
     on_end = at_a | at_b
-    end_id = np.where(at_a, va, vb)
-    end_cw = np.where(at_a[:, None], pcw[q, i], pcw[q, nxt[q, i]])
-    inner = ~on_end
-    level_all, q_all, i_all = level, q, i
-    q, i, level, va, vb, fa, fb = q[inner], i[inner], level[inner], va[inner], vb[inner], fa[inner], fb[inner]
+    inner = np.flatnonzero(~on_end)
+    lv, va, vb, fa, fb = level[inner], va[inner], vb[inner], fa[inner], fb[inner]
     swap = va > vb
     lo, hi = np.where(swap, vb, va), np.where(swap, va, vb)
     plo, phi_ = np.where(swap, fb, fa), np.where(swap, fa, fb)
-    cwa, cwb = pcw[q, i], pcw[q, nxt[q, i]]
+    cwa, cwb = CA[inner], CB[inner]
     cwlo, cwhi = np.where(swap[:, None], cwb, cwa), np.where(swap[:, None], cwa, cwb)
     ids, u = work.new_vertices(
         lo,
         hi,
-        level,
-        lambda r: edge_roots(work, lo[r], hi[r], plo[r], phi_[r], level[r], levels),
-        work.psrc[p][q],
+        lv,
+        lambda r: edge_roots(work, lo[r], hi[r], plo[r], phi_[r], lv[r], levels),
+        np.take(work.psrc[p], q[inner]),
         cwlo,
         cwhi,
     )
-    cw = (1.0 - u)[:, None] * cwlo + u[:, None] * cwhi
-    ids_all = np.empty(len(level_all), np.int64)
-    cw_all = np.empty((len(level_all), 4))
-    ids_all[inner], cw_all[inner] = ids, cw
-    ids_all[on_end], cw_all[on_end] = end_id[on_end], end_cw[on_end]
-    ids, cw, q, i, level = ids_all, cw_all, q_all, i_all, level_all
+    ids_all = np.where(at_a, np.take(pv, flat), np.take(b, flat))
+    cw = np.where(at_a[:, None], CA, CB)
+    ids_all[inner] = ids
+    cw[inner] = (1.0 - u)[:, None] * cwlo + u[:, None] * cwhi
+    ids = ids_all
     width = int(ncut.max())
     # per polygon, side and level from its lowest: the crossing's vertex and its row in cw
     cid = np.full((len(p), kp, width + 1), -1, np.int64)
     crow = np.zeros((len(p), kp, width + 1), np.int64)
-    rel = level - k_lo[q]
+    rel = level - np.take(k_lo, q)
     inside = np.flatnonzero((rel >= 0) & (rel < width + 1))
-    cid[q[inside], i[inside], rel[inside]] = ids[inside]
-    crow[q[inside], i[inside], rel[inside]] = inside
+    at = flat[inside] * (width + 1) + rel[inside]
+    cid.reshape(-1)[at] = ids[inside]
+    crow.reshape(-1)[at] = inside
     _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, crow, cw)
     return p
 
@@ -162,50 +163,53 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, crow, cw):
     npc = ncut + 1
     owner = np.repeat(np.arange(len(p)), npc)
     j = arrays.ranges(np.zeros(len(p), np.int64), npc)
-    lo_val = np.where(j > 0, levels[np.maximum(k_lo[owner] + j - 1, 0)], -np.inf)
-    hi_val = np.where(j < ncut[owner], levels[np.minimum(k_lo[owner] + j, len(levels) - 1)], np.inf)
-    P, kp = len(owner), pv.shape[1]
+    kj = np.take(k_lo, owner) + j
+    lo_val = np.where(j > 0, np.take(levels, np.maximum(kj - 1, 0)), -np.inf)
+    hi_val = np.where(j < np.take(ncut, owner), np.take(levels, np.minimum(kj, len(levels) - 1)), np.inf)
+    P, kp, width = len(owner), pv.shape[1], cid.shape[2]
     # the weights are carried as rows of one table (the corners' weights, then the crossings')
     table = np.concatenate([pcw.reshape(-1, 4), cw])
-    cols = np.arange(kp)[None, :]
-    corner_row = owner[:, None] * kp + cols
-    phv, pbv = ph[owner], pb[owner]
-    vo = valid[owner]
+    side = owner[:, None] * kp + np.arange(kp)[None, :]  # (P, kp) each side's place in (m, kp)
+    phv, pbv = np.take(ph, side), np.take(pb, side)
+    vo = np.take(valid, side)
     keep = vo & (phv >= lo_val[:, None]) & (phv < hi_val[:, None])
     rising = pbv > phv
+    ids = np.empty((P, kp, 3), np.int64)  # per side: its first corner, then its crossings
+    wid = np.empty((P, kp, 3), np.int64)
+    ids[:, :, 0] = np.where(keep, np.take(pv, side), -1)
+    wid[:, :, 0] = side
+    cid_flat, crow_flat = cid.reshape(-1), crow.reshape(-1)
     cross = []  # per slab boundary (lower, upper): each side's crossing (-1: none) and its weights' row
     for edge_level, bound in ((j - 1, lo_val), (j, hi_val)):
-        at = np.clip(edge_level, 0, cid.shape[2] - 1)[:, None]
+        at = side * width + np.clip(edge_level, 0, width - 1)[:, None]
         # the crossing of this slab boundary on each side, if the side crosses it strictly
-        has = vo & np.isfinite(bound)[:, None]
-        has &= (phv >= bound[:, None]) != (pbv >= bound[:, None])
-        row = pcw.shape[0] * kp + crow[owner[:, None], cols, at]
-        cross.append((np.where(has, cid[owner[:, None], cols, at], -1), row))
+        has = (phv >= bound[:, None]) != (pbv >= bound[:, None])
+        has &= vo & np.isfinite(bound)[:, None]
+        cross.append((np.where(has, np.take(cid_flat, at), -1), pcw.shape[0] * kp + np.take(crow_flat, at)))
     (id_lo, w_lo), (id_hi, w_hi) = cross
-    # per side: its first corner, then its crossings (along a rising side the lower boundary first)
-    ids = np.stack(
-        [np.where(keep, pv[owner], -1), np.where(rising, id_lo, id_hi), np.where(rising, id_hi, id_lo)],
-        axis=2,
-    ).reshape(P, 3 * kp)
-    wid = np.stack([corner_row, np.where(rising, w_lo, w_hi), np.where(rising, w_hi, w_lo)], axis=2)
-    rows, flat = np.nonzero(ids >= 0)  # row by row, in order around each piece
+    # along a rising side the lower boundary's crossing comes first
+    ids[:, :, 1], ids[:, :, 2] = np.where(rising, id_lo, id_hi), np.where(rising, id_hi, id_lo)
+    wid[:, :, 1], wid[:, :, 2] = np.where(rising, w_lo, w_hi), np.where(rising, w_hi, w_lo)
+    ids, wid = ids.reshape(-1), wid.reshape(-1)
+    nz = np.flatnonzero(ids >= 0)  # row by row, in order around each piece
+    rows = nz // (3 * kp)
     count = np.bincount(rows, minlength=P)
-    seq = ids[rows, flat]
+    seq = np.take(ids, nz)
     # a corner that is also the crossing next to it appears twice in a row: keep it once
     k = np.arange(len(rows))
     start = np.cumsum(count) - count  # each piece's first place in seq
-    prev = np.where(k > start[rows], k - 1, (start + count - 1)[rows])
-    once = (seq != seq[prev]) | (count[rows] == 1)
-    rows, flat, seq = rows[once], flat[once], seq[once]
+    prev = np.where(k > np.take(start, rows), k - 1, np.take(start + count - 1, rows))
+    once = (seq != np.take(seq, prev)) | (np.take(count, rows) == 1)
+    rows, nz, seq = rows[once], nz[once], seq[once]
     count = np.bincount(rows, minlength=P)
     if count.max() > K:
         raise ValueError("a piece of the cut has more corners than the working arrays hold")
     width = int(count.max())
-    slot = np.arange(len(rows)) - (np.cumsum(count) - count)[rows]
+    at = np.arange(len(rows)) + (rows * width - np.take(np.cumsum(count) - count, rows))
     new_v = np.full((P, width), -1, np.int64)
-    new_v[rows, slot] = seq
+    new_v.reshape(-1)[at] = seq
     new_cw = np.zeros((P, width, 4))
-    new_cw[rows, slot] = table[wid.reshape(P, 3 * kp)[rows, flat]]
+    new_cw.reshape(-1, 4)[at] = np.take(table, np.take(wid, nz), axis=0)
     good = (count >= 3) & _has_area(work, new_v, count)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))
