@@ -108,6 +108,7 @@ class CutWork:
         i64 = np.int64
         self.tv, self.tsrc = np.zeros((0, 3), i64), np.zeros(0, i64)
         self.tcw, self.alive = np.zeros((0, 3, 4)), np.zeros(0, bool)
+        self.tmin = np.zeros(0)  # each triangle's smallest angle (radians) where known, else nan
         self.tinit = np.zeros(0, i64)  # the initial triangle each one lies in (-1: a transition face)
         W = 3  # storage width: widened to the widest polygon so far (at most cutpoly.K corners)
         self.polys = Columns(
@@ -157,7 +158,10 @@ class CutWork:
         self._init_faces = np.concatenate([self._init_faces, faces])
         self.nbh.cover(arrays.sorted_unique(tri.reshape(-1)))
 
-    def _append_tris(self, tv, src, cw, tinit):
+    def _append_tris(self, tv, src, cw, tinit, angles=None):
+        """Append triangles ``tv`` (t, 3) of base faces ``src``, corner weights ``cw`` (t, 3, 4), initial
+        triangles ``tinit``; ``angles`` (t,): their smallest angles where known (nan: not yet)."""
+        self.tmin = np.concatenate([self.tmin, np.full(len(tv), np.nan) if angles is None else angles])
         self.tinit = np.concatenate([self.tinit, tinit])
         self.tv = np.concatenate([self.tv, tv])
         self.tsrc = np.concatenate([self.tsrc, src])
@@ -230,8 +234,8 @@ class CutWork:
     def triangulate(self):
         """The alive polygons as triangles (the working triangles of the later steps)."""
         p = np.flatnonzero(self.palive)
-        tv, tcw, owner = cutpoly.best_fans(self.X, self.pv[p], self.pn[p], self.pcw[p])
-        self._append_tris(tv, self.psrc[p][owner], tcw, self.pinit[p][owner])
+        tv, tcw, owner, angles = cutpoly.best_fans(self.X, self.pv[p], self.pn[p], self.pcw[p], angles=True)
+        self._append_tris(tv, self.psrc[p][owner], tcw, self.pinit[p][owner], angles)
 
     def _root(self, lo, hi, c, plo, phi_):
         """Where ``phi`` reaches ``c`` on the segments lo-hi: ``(u, err)``, (k,) fractions from lo and

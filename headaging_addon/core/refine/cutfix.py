@@ -32,11 +32,16 @@ class CarrierTable(tuple):
         return table
 
 
+def _carrier_keys(work):
+    """The new vertices lying on base edges (their numbers, (c,)) and their carriers' edge keys (c,)."""
+    on = np.flatnonzero(work.carrier[:, 0] >= 0)
+    return on, (work.carrier[on, 0] << _SHIFT) | work.carrier[on, 1]
+
+
 def _carrier_table(work):
     """Sorted carrier keys, parameters and ids of the new vertices lying on base edges (a
     :class:`CarrierTable`)."""
-    on = np.flatnonzero(work.carrier[:, 0] >= 0)
-    key = (work.carrier[on, 0] << _SHIFT) | work.carrier[on, 1]
+    on, key = _carrier_keys(work)
     order = np.lexsort((work.cs[on], key))
     return CarrierTable(key[order], work.cs[on][order], on[order] + work.n)
 
@@ -251,18 +256,22 @@ def repair_hanging(work):
     init = dict(zip(t[need].tolist(), work.tinit[t[need]].tolist()))
     all_ids = np.asarray([v for p in polys for v in p[1]], np.int64)
     Ps = np.split(work.X(all_ids), np.cumsum([len(p[1]) for p in polys])[:-1])
-    corners, new_s, new_i, o = [], [], [], 0
+    corners, new_s, new_i, angles, o = [], [], [], [], 0
     for (f, ids, _cws, side, parent), P, quality in zip(polys, Ps, _qualities(Ps)):
         k = len(ids)
         tris = _triangulate(P, side, quality)
         corners += [(o + a, o + b, o + c) for a, b, c in tris]
+        at = _triples(k)[1]
+        angles += [quality[at[a][c][b - a - 1]] for a, b, c in tris]  # (the triangles' smallest angles)
         new_s += [f] * len(tris)
         new_i += [init.get(parent, -1)] * len(tris)
         o += k
     if corners:
         idx = np.asarray(corners, np.int64)
         C = np.stack([c for p in polys for c in p[2]])
-        work._append_tris(all_ids[idx], np.asarray(new_s, np.int64), C[idx], np.asarray(new_i, np.int64))
+        work._append_tris(
+            all_ids[idx], np.asarray(new_s, np.int64), C[idx], np.asarray(new_i, np.int64), np.asarray(angles)
+        )
 
 
 def _polygon(table, corners, sides):
@@ -430,14 +439,18 @@ def assemble_cut(work, n, fv, fs, fingerprint, smooth, plan_cls):
     np.cumsum(np.bincount(used >> 2, minlength=len(cw)), out=indptr[1:])
     corner = np.repeat(fs[source], 3)[used >> 2] + (used & 3)  # entry (row r, slot s) at 4 r + s
     corner_w = csr_matrix(cw.reshape(-1)[used], corner, indptr, (len(cw), len(fv)))
-    Pt = np.ascontiguousarray(work.X(tri.reshape(-1)).reshape(-1, 3, 3).transpose(2, 1, 0))
-    angles = np.degrees(corner_angles(Pt).min(axis=1))
+    angles = work.tmin[keep]  # (radians; nan where not known)
+    unknown = np.flatnonzero(np.isnan(angles))
+    if len(unknown):
+        Pt = np.ascontiguousarray(work.X(tri[unknown].reshape(-1)).reshape(-1, 3, 3).transpose(2, 1, 0))
+        angles[unknown] = corner_angles(Pt).min(axis=1)
+    angles = np.degrees(angles)
     worst = int(np.argmin(angles))
     init = work.init_min_angle[arrays.in_sorted(work._init_faces, removed)] if len(work._init_faces) else []
     stats = {
         "method": "aligned",
         "placement": "smooth" if smooth else "flat",
-        "edges_split": int(len(arrays.sorted_distinct(_carrier_table(work)[0]))),
+        "edges_split": int(len(arrays.sorted_unique(_carrier_keys(work)[1]))),
         "bisections": 0,
         "vertices_added": int(len(work.pos)),
         "faces_removed": int(len(removed)),

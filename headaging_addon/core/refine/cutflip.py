@@ -62,13 +62,16 @@ def improve_angles(work):
     L = _labels(work, verts)
     tv = inv.reshape(-1, 3)  # local vertex ids
     init = work.tinit[tris]
-    tri_min = _min_angle(X[tv])  # kept up to date: a flip sets its two triangles' values
+    tri_min = work.tmin[tris]  # kept up to date: a flip sets its two triangles' values
+    unknown = np.flatnonzero(np.isnan(tri_min))
+    tri_min[unknown] = _min_angle(X[tv[unknown]])
     state = (None, np.ones(len(tv), bool))
     for _ in range(MAX_ROUNDS):
         state = _flip_round(work, tris, tv, init, X, L, tri_min, *state)
         if state is None:
             break
     work.tv[tris] = verts[tv]
+    work.tmin[tris] = tri_min
 
 
 def _sort_halves(key, order):

@@ -269,31 +269,40 @@ def _no_flat_triangles(P):
     return np.asarray(_triangulate(P, side.tolist()), np.int64)
 
 
-def best_fans(positions, pv, pn, pcw):
+def best_fans(positions, pv, pn, pcw, angles=False):
     """Triangles of the convex polygons ``pv`` (m, K), ``pn`` corners: for each, the fan from one of its
     corners whose smallest angle is largest (the first on ties); where every fan has a flat triangle
     (corners in line on two of its sides, :data:`FLAT_FAN`), :func:`_no_flat_triangles` instead;
-    ``positions(ids) -> (k, 3)``. Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``."""
-    tv, tcw, owner = [], [], []
+    ``positions(ids) -> (k, 3)``. Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``, and with
+    ``angles`` also (t,) each triangle's smallest angle in radians where the fans measured it (nan
+    for the triangles taken whole and those of :func:`_no_flat_triangles`)."""
+    tv, tcw, owner, tmin = [], [], [], []
     for k in np.unique(pn).tolist():
         r = np.flatnonzero(pn == k)
         if k == 3:  # one fan
             tv.append(pv[r, :3])
             tcw.append(pcw[r, :3])
             owner.append(r)
+            tmin.append(np.full(len(r), np.nan))
             continue
         fans, tris, which = _fans(k)
         P = positions(pv[r, :k].reshape(-1)).reshape(len(r), k, 3)
         T = P[:, tris.reshape(-1)].reshape(-1, 3, 3)  # each distinct triangle once
         q = corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0))).min(axis=1).reshape(len(r), -1)
-        best = q[:, which].reshape(len(r), k, k - 2).min(axis=2)
-        corners = fans[np.argmax(best, axis=1)]  # (len(r), k - 2, 3)
+        fan_q = q[:, which].reshape(len(r), k, k - 2)
+        best = fan_q.min(axis=2)
+        pick = np.argmax(best, axis=1)
+        corners = fans[pick]  # (len(r), k - 2, 3)
+        chosen = fan_q[np.arange(len(r)), pick]  # (a triangle's angles do not depend on its first corner)
         for row in np.flatnonzero(best.max(axis=1) < FLAT_FAN).tolist():
             corners[row] = _no_flat_triangles(P[row])
+            chosen[row] = np.nan
         tv.append(np.take_along_axis(pv[r, :k], corners.reshape(len(r), -1), axis=1).reshape(-1, 3))
         tcw.append(pcw[r[:, None], corners.reshape(len(r), -1)].reshape(-1, 3, 4))
         owner.append(np.repeat(r, k - 2))
-    return np.concatenate(tv), np.concatenate(tcw), np.concatenate(owner)
+        tmin.append(chosen.reshape(-1))
+    out = np.concatenate(tv), np.concatenate(tcw), np.concatenate(owner)
+    return (*out, np.concatenate(tmin)) if angles else out
 
 
 @lru_cache(maxsize=64)
