@@ -67,6 +67,7 @@ from . import cutpoly
 from .cutfix import assemble_cut, insert_hanging, repair_hanging
 from .cutflip import improve_angles
 from .cutslide import slide_onto
+from .cutvert import carriers, key_order
 from .faces import corner_angles, initial_triangles
 from .tables import Columns, Neighbourhood, lengths
 
@@ -259,7 +260,7 @@ class CutWork:
         """Ids and fractions of the crossings (side lo-hi, level; every key of one pass at once): one
         new vertex per key, in key order; ``u_of(first)`` gives the fractions of the first rows of the
         keys (sorted by key)."""
-        order, first = _key_order(lo, hi, level, self.n + len(self.pos))
+        order, first = key_order(lo, hi, level, self.n + len(self.pos))
         group = np.cumsum(first) - 1
         rep = order[first]
         base = self.n + len(self.pos)
@@ -297,7 +298,7 @@ class CutWork:
     def _add_vertices(self, r, lo, hi, u, src, cwlo, cwhi):
         lo, hi, src = lo[r], hi[r], src[r]
         X = (1.0 - u)[:, None] * self.X(lo) + u[:, None] * self.X(hi)
-        carrier, cs, s_lo, s_hi = _carriers(self, lo, hi, u, src, cwlo[r], cwhi[r])
+        carrier, cs, s_lo, s_hi = carriers(self, lo, hi, u, src, cwlo[r], cwhi[r])
         self.cs_lo, self.cs_hi = np.concatenate([self.cs_lo, s_lo]), np.concatenate([self.cs_hi, s_hi])
         self.fcw_lo, self.fcw_hi = (
             np.concatenate([self.fcw_lo, cwlo[r]]),
@@ -311,26 +312,6 @@ class CutWork:
         self.cs = np.concatenate([self.cs, cs])
         self.face = np.concatenate([self.face, src])
         self.fcw = np.concatenate([self.fcw, (1.0 - u)[:, None] * cwlo[r] + u[:, None] * cwhi[r]])
-
-
-def _key_order(lo, hi, level, bound):
-    """``np.lexsort((level, hi, lo))`` of the keys (side lo-hi, ids below ``bound``; level), and (k,)
-    whether each key in that order differs from the one before: one stable sort of one int64 key
-    where the three fit in one."""
-    span = int(level.max(initial=0)) + 1
-    if not len(lo) or bound * bound * span >= 1 << 62:
-        order = np.lexsort((level, hi, lo))
-        ls, hs, ks = lo[order], hi[order], level[order]
-        first = np.ones(len(order), bool)
-        first[1:] = (ls[1:] != ls[:-1]) | (hs[1:] != hs[:-1]) | (ks[1:] != ks[:-1])
-        return order, first
-    key = (lo * bound + hi) * span + level
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    first = np.empty(len(order), bool)
-    first[0] = True
-    np.not_equal(ks[1:], ks[:-1], out=first[1:])
-    return order, first
 
 
 def regula_falsi(field, A, D, c, fa, fb):
@@ -403,55 +384,6 @@ def _snap(phi, levels, snap, extra=None):
         tol = np.maximum(tol, np.minimum(extra, room[best]))
     close = np.abs(phi - levels[best]) <= tol
     return np.where(close, levels[best], phi)
-
-
-def _carriers(work, lo, hi, u, src, cwlo, cwhi):
-    """The base edge each new vertex lies on (a, b; -1 inside a face) and its parameter from ``a``."""
-    n, fs = work.n, work.fs
-    k = len(lo)
-    carrier, cs = np.full((k, 2), -1, np.int64), np.zeros(k)
-    out_lo, out_hi = np.zeros(k), np.zeros(k)
-    both = (lo < n) & (hi < n)
-    if both.any():
-        r = np.flatnonzero(both)
-        size = fs[src[r] + 1] - fs[src[r]]
-        gap = (np.argmax(cwhi[r], axis=1) - np.argmax(cwlo[r], axis=1)) % size
-        edge = (gap == 1) | (gap == size - 1)
-        r = r[edge]
-        carrier[r, 0], carrier[r, 1], cs[r] = lo[r], hi[r], u[r]
-        out_hi[r] = 1.0
-    new = ~both
-    if new.any():
-        r = np.flatnonzero(new)
-        c_lo, s_lo = _on_carrier(work, lo[r])
-        c_hi, s_hi = _on_carrier(work, hi[r])
-        # a base end counts as on the other end's carrier when it is one of its two vertices
-        for a, b, sa in ((c_lo, c_hi, s_lo), (c_hi, c_lo, s_hi)):
-            base_end = a[:, 0] == -2
-            ends = a[:, 1]
-            at_a = base_end & (b[:, 0] == ends)
-            at_b = base_end & (b[:, 1] == ends)
-            a[at_a | at_b] = b[at_a | at_b]
-            sa[at_a], sa[at_b] = 0.0, 1.0
-        same = (c_lo[:, 0] >= 0) & np.all(c_lo == c_hi, axis=1)
-        rr = r[same]
-        carrier[rr] = c_lo[same]
-        cs[rr] = (1.0 - u[rr]) * s_lo[same] + u[rr] * s_hi[same]
-        out_lo[rr], out_hi[rr] = s_lo[same], s_hi[same]
-    return carrier, cs, out_lo, out_hi
-
-
-def _on_carrier(work, ids):
-    """Carrier (k, 2) and parameter of vertices ``ids``: a base vertex gives (-2, id)."""
-    n = work.n
-    c = np.full((len(ids), 2), -1, np.int64)
-    s = np.zeros(len(ids))
-    base = ids < n
-    c[base, 0], c[base, 1] = -2, ids[base]
-    new = np.flatnonzero(~base)
-    c[new] = work.carrier[ids[new] - n]
-    s[new] = work.cs[ids[new] - n]
-    return c, s
 
 
 def plan_cut_refinement(
