@@ -182,7 +182,8 @@ class CutWork:
         valid = np.arange(self.pv.shape[1])[None, :] < self.pn[p][:, None]
         ids, inv = arrays.unique_inverse(self.pv[p][valid])
         X = self.X(ids)
-        phi = np.asarray(field.phi(X), np.float64)
+        at = getattr(field.phi, "vertices", None)  # (a field may know its values at mesh vertices)
+        phi = np.asarray(field.phi(X) if at is None else at(self.V, ids, X, self.n), np.float64)
         if field.lipschitz is not None:
             p, valid, ids, inv, phi, X = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
             if not len(p):

@@ -197,13 +197,23 @@ class LineField:
     def _values(self, X, near=None):
         return self.evaluate(X, near)[0]
 
+    def vertices(self, V, ids, X, n):
+        """The field at the points ``X`` (k, 3) of vertices ``ids`` (k,) (sorted), those below ``n`` the
+        mesh's own at ``V[ids]``: their closest points on the line are looked up
+        (:meth:`.erosion.Polyline.closest_of`), the same values as a call with ``X``."""
+        return self._from_closest(X, *_closest_at(self.line, V, ids, X, n))[0]
+
     def evaluate(self, X, near=None):
         """``(values (k,), parts)``: the field at ``X`` (k, 3) and the piece of the line it comes
         from there, ``parts = (s, ub, end, seg)`` (:meth:`.erosion.Polyline.nearest`'s segment and
         parameter, whether beyond an end, the segment whose normal tells the side)."""
+        s, ub, d2 = self.line.nearest(X, near)
+        value, (end, seg) = self._from_closest(X, *self.line.closest_of_segments(s, ub, d2))
+        return value, (s, ub, end, seg)
+
+    def _from_closest(self, X, d, foot, arc, tangent):
+        """The field at ``X`` from its closest points on the line: ``(values, (end, seg))``."""
         line = self.line
-        s, ub, d2 = line.nearest(X, near)
-        d, foot, arc, tangent = line.closest_of_segments(s, ub, d2)
         seg = np.clip(np.searchsorted(line.cum, arc, side="right") - 1, 0, len(line.seglen) - 1)
         N = self.seg_normal[seg]
         off = X - foot
@@ -214,7 +224,19 @@ class LineField:
             lat /= np.maximum(np.linalg.norm(lat, axis=1), 1e-300)[:, None]
             d = d.copy()
             d[end] = np.abs(np.einsum("ij,ij->i", lat, off[end]))
-        return np.where(side >= 0, d, -d), (s, ub, end, seg)
+        return np.where(side >= 0, d, -d), (end, seg)
+
+
+def _closest_at(line, V, ids, X, n):
+    """:meth:`.erosion.Polyline.closest` of the points ``X`` of vertices ``ids`` (sorted; those below
+    ``n`` at ``V[ids]``, looked up with :meth:`~.erosion.Polyline.closest_of`)."""
+    k = int(np.searchsorted(ids, n))
+    if k == len(ids):
+        return line.closest_of(V, ids)
+    if k == 0:
+        return line.closest(X)
+    known, fresh = line.closest_of(V, ids[:k]), line.closest(X[k:])
+    return tuple(np.concatenate([a, b]) for a, b in zip(known, fresh))
 
 
 class ArcField:
@@ -224,11 +246,16 @@ class ArcField:
         self.line = line
         self.t0, self.t1 = line.end_tangents()
 
-    def __call__(self, X):
+    def __call__(self, X, arc=None):
+        """The arc length (k,) at ``X`` (k, 3) (``arc``: that of the closest points, when known)."""
         line = self.line
-        arc = line.closest(X)[2]
+        arc = line.closest(X)[2] if arc is None else arc
         arc = np.where(arc <= 0.0, dot_rows(X - line.P[0], self.t0), arc)
         return np.where(arc >= line.length, line.length + dot_rows(X - line.P[-1], self.t1), arc)
+
+    def vertices(self, V, ids, X, n):
+        """As :meth:`LineField.vertices`: the field at the points ``X`` of vertices ``ids``."""
+        return self(X, _closest_at(self.line, V, ids, X, n)[2])
 
 
 def along_cut_field(spec, line, rows, surface):
@@ -248,9 +275,10 @@ def along_cut_field(spec, line, rows, surface):
     field = ArcField(line)
     owner, corners = _s.face_corners(surface, rows.faces)
     ids, inv = unique_inverse(corners)  # (each vertex once)
-    inside = (np.abs(rows.phi(surface.V[ids])) < spec.width)[inv]
+    inside = (np.abs(rows.phi.vertices(surface.V, ids, surface.V[ids], surface.n)) < spec.width)[inv]
     faces = rows.faces[np.bincount(owner, weights=inside, minlength=len(rows.faces)) > 0]
-    arcs = np.sort(field(surface.V[np.unique(_s.face_corners(surface, faces)[1])]))
+    ids = np.unique(_s.face_corners(surface, faces)[1])
+    arcs = np.sort(field.vertices(surface.V, ids, surface.V[ids], surface.n))
     anchors = [0.0]
     for a in arcs[(arcs > 0.5 * step) & (arcs < line.length - 0.5 * step)].tolist():
         if a - anchors[-1] >= 0.5 * step:
