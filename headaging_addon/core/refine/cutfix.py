@@ -29,7 +29,19 @@ class CarrierTable(tuple):
         step = keys[1:] != keys[:-1]
         table.distinct = keys[np.r_[True, step]] if len(keys) else keys
         table.comp = np.r_[0, np.cumsum(step)] + 0.5 * s if len(keys) else s
+        table._runs = None
         return table
+
+    def runs(self):
+        """``(span, s, ids)``: per carrier key (a Python int) its rows ``(start, stop)`` in the table, and
+        the parameters and ids as Python lists (made once, for :func:`_points_between`)."""
+        if self._runs is None:
+            keys, s, ids = self
+            first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if len(keys) else keys
+            stop = np.r_[first[1:], len(keys)] if len(keys) else keys
+            span = dict(zip(keys[first].tolist(), zip(first.tolist(), stop.tolist())))
+            self._runs = (span, s.tolist(), ids.tolist())
+        return self._runs
 
 
 def _carrier_keys(work):
@@ -102,16 +114,15 @@ def _inside(table, key, s0, s1):
 
 
 def _points_between(table, key, s0, s1):
-    """Ids and parameters of the carrier points strictly between s0 and s1, ordered from s0."""
-    keys, s, ids = table
-    a, b = np.searchsorted(keys, key, side="left"), np.searchsorted(keys, key, side="right")
-    seg, sid = s[a:b], ids[a:b]
+    """Ids and parameters of the carrier points on ``key`` (an int) strictly between s0 and s1, ordered
+    from s0 (two lists)."""
+    span, s, ids = table.runs()
+    a, b = span.get(key, (0, 0))
     lo, hi = min(s0, s1), max(s0, s1)
-    m = (seg > lo) & (seg < hi)
-    seg, sid = seg[m], sid[m]
+    inside = [i for i in range(a, b) if lo < s[i] < hi]
     if s1 < s0:
-        seg, sid = seg[::-1], sid[::-1]
-    return sid.tolist(), seg.tolist()
+        inside.reverse()
+    return [ids[i] for i in inside], [s[i] for i in inside]
 
 
 def _sides(work, table, a, b, src, cwa, cwb, use=None):
@@ -287,7 +298,7 @@ def _polygon(table, corners, sides):
         key, s0, s1 = sides[c]
         if key < 0:
             continue
-        pts, ss = _points_between(table, np.int64(key), s0, s1)
+        pts, ss = _points_between(table, key, s0, s1)
         for v, s in zip(pts, ss):
             f = (s - s0) / (s1 - s0)
             ids.append(v)

@@ -287,7 +287,7 @@ def best_fans(positions, pv, pn, pcw, angles=False):
             continue
         fans, tris, which = _fans(k)
         P = positions(pv[r, :k].reshape(-1)).reshape(len(r), k, 3)
-        T = P[:, tris.reshape(-1)].reshape(-1, 3, 3)  # each distinct triangle once
+        T = np.take(P, tris.reshape(-1), axis=1).reshape(-1, 3, 3)  # each distinct triangle once
         q = corner_angles(np.ascontiguousarray(T.transpose(2, 1, 0))).min(axis=1).reshape(len(r), -1)
         fan_q = q[:, which].reshape(len(r), k, k - 2)
         best = fan_q.min(axis=2)
@@ -298,7 +298,8 @@ def best_fans(positions, pv, pn, pcw, angles=False):
             corners[row] = _no_flat_triangles(P[row])
             chosen[row] = np.nan
         tv.append(np.take_along_axis(pv[r, :k], corners.reshape(len(r), -1), axis=1).reshape(-1, 3))
-        tcw.append(pcw[r[:, None], corners.reshape(len(r), -1)].reshape(-1, 3, 4))
+        at = (r[:, None] * pcw.shape[1] + corners.reshape(len(r), -1)).reshape(-1)
+        tcw.append(np.take(pcw.reshape(-1, 4), at, axis=0).reshape(-1, 3, 4))
         owner.append(np.repeat(r, k - 2))
         tmin.append(chosen.reshape(-1))
     out = np.concatenate(tv), np.concatenate(tcw), np.concatenate(owner)
