@@ -110,17 +110,19 @@ def _flip_round(work, tris, tv, init, X, L, tri_min, order, active):
     p, q = a[h1], b[h1]
     c = tv[t1, (s1 + 2) % 3]
     d = tv[t2, (s2 + 2) % 3]
-    lp, lq = L[p], L[q]
-    fixed = ((lp[:, :, None] == lq[:, None, :]) & (lp[:, :, None] >= 0)).any(axis=(1, 2))
     # the flip is valid only for a convex pair: both new triangles turn the way the old one did
     Xp, Xq, Xc, Xd = X[p], X[q], X[c], X[d]
     ref = np.cross(Xq - Xp, Xc - Xp)
     ok = (np.einsum("ij,ij->i", np.cross(Xp - Xc, Xd - Xc), ref) > 0) & (
         np.einsum("ij,ij->i", np.cross(Xq - Xd, Xc - Xd), ref) > 0
     )
-    e = np.flatnonzero(ok & ~fixed & (c != d))  # the pairs that may flip
+    e = np.flatnonzero(ok & (c != d))
+    lp, lq = L[p[e]], L[q[e]]
+    fixed = ((lp[:, :, None] == lq[:, None, :]) & (lp[:, :, None] >= 0)).any(axis=(1, 2))
+    e = e[~fixed]  # the pairs that may flip
     n1, n2 = np.stack([c[e], p[e], d[e]], axis=1), np.stack([d[e], q[e], c[e]], axis=1)
-    new1, new2 = _min_angle(X[n1]), _min_angle(X[n2])
+    both = _min_angle(X[np.concatenate([n1, n2])])
+    new1, new2 = both[: len(e)], both[len(e) :]
     gain = np.full(len(h1), -np.inf)
     gain[e] = np.minimum(new1, new2) - np.minimum(tri_min[t1[e]], tri_min[t2[e]])
     cand = np.flatnonzero(gain > GAIN)

@@ -37,12 +37,13 @@ def line_roots(field, A, D, c, u):
     u = np.array(u, dtype=np.float64)
     f, found = np.full(k, np.nan), np.zeros(k, bool)
     track = field.line.tracker()  # the first two rounds: all rows, moving a little
-    _, parts = field.evaluate(A + u[:, None] * D, track(A + u[:, None] * D))
+    X = A + u[:, None] * D
+    _, parts = field.evaluate(X, track(X))
     u = _piece_roots(field, A, D, c, u, *parts)
     rows = np.flatnonzero(np.isfinite(u))
     key = _piece_key(parts)[rows]
     for it in range(PIECES):
-        X = A[rows] + u[rows, None] * D[rows]
+        X = A + u[:, None] * D if len(rows) == k else A[rows] + u[rows, None] * D[rows]
         value, parts = field.evaluate(X, track(X) if it == 0 else None)
         now = _piece_key(parts)
         same = now == key  # the same piece: the same fraction again, found
