@@ -65,13 +65,27 @@ def improve_angles(work):
     tri_min = work.tmin[tris]  # kept up to date: a flip sets its two triangles' values
     unknown = np.flatnonzero(np.isnan(tri_min))
     tri_min[unknown] = _min_angle(X[tv[unknown]])
-    state = (None, np.ones(len(tv), bool))
+    active, scope, order = np.ones(len(tv), bool), None, None
+    uses = (tv.reshape(-1), np.repeat(np.arange(len(tv)), 3))  # (vertex, triangle): a superset after flips
     for _ in range(MAX_ROUNDS):
-        state = _flip_round(work, tris, tv, init, X, L, tri_min, *state)
-        if state is None:
+        out = _flip_round(work, tris, tv, init, X, L, tri_min, scope, active, order)
+        if out is None:
             break
+        active, (t1, t2, c, d), order = out
+        uses = (np.concatenate([uses[0], c, d]), np.concatenate([uses[1], t2, t1]))  # (c, d: now in both)
+        scope = None if 4 * np.count_nonzero(active) > len(tv) else _around(active, tv, uses, len(X))
     work.tv[tris] = verts[tv]
     work.tmin[tris] = tri_min
+
+
+def _around(active, tv, uses, nv):
+    """(s,) sorted: the triangles sharing a vertex with an ``active`` one (``uses``: (vertex, triangle)
+    pairs, at least every use): every pair of triangles with an active one lies among them."""
+    mark = np.zeros(nv, bool)
+    mark[tv[active].reshape(-1)] = True
+    near = np.zeros(len(tv), bool)
+    near[uses[1][mark[uses[0]]]] = True
+    return np.flatnonzero(near)
 
 
 def _sort_halves(key, order):
@@ -88,26 +102,38 @@ def _sort_halves(key, order):
     return np.argsort(key, kind="stable")
 
 
-def _flip_round(work, tris, tv, init, X, L, tri_min, order, active):
+def _flip_round(work, tris, tv, init, X, L, tri_min, scope, active, order=None):
     """One round of simultaneous flips (``tri_min`` (m,): each triangle's smallest angle, updated).
     Only pairs with an ``active`` (m,) triangle are looked at: one flipped or in a pair that gained in
-    the round before (any other pair is as it was then, and did not gain). Returns the half-edges'
-    order by key and the active triangles for the next round, or None when no edge flipped."""
+    the round before (any other pair is as it was then, and did not gain); they are found among the
+    triangles ``scope`` (sorted ids, all of them when None; :func:`_around`). ``order``: the
+    half-edges' order by key after the last round over all triangles (:func:`_sort_halves`). Returns
+    ``(active, flips, order)`` for the next round (``flips``: the flipped pairs ``(t1, t2, c, d)``,
+    ``c``, ``d`` the ends of their new diagonals; ``order`` None after a round over a scope), or None
+    when no edge flipped."""
     m = len(tv)
-    a = tv.reshape(-1)
-    b = tv[:, [1, 2, 0]].reshape(-1)
+    sub = tv if scope is None else tv[scope]
+    a = sub.reshape(-1)
+    b = sub[:, [1, 2, 0]].reshape(-1)
     nv = len(X)
     key = np.minimum(a, b) * nv + np.maximum(a, b)
-    key += np.repeat(init, 3) * (nv * nv)  # only triangles of one initial triangle pair up
-    order = _sort_halves(key, order)
-    ks = key[order]
-    pair = np.flatnonzero(ks[1:] == ks[:-1])
-    h1, h2 = order[pair], order[pair + 1]  # the two half-edges of each inner edge
+    key += np.repeat(init if scope is None else init[scope], 3) * (nv * nv)  # pairs in one initial triangle
+    if scope is None:
+        order = _sort_halves(key, order)
+        ks = key[order]
+        pair = np.flatnonzero(ks[1:] == ks[:-1])
+        h1, h2 = order[pair], order[pair + 1]  # the two half-edges of each inner edge
+    else:  # (half-edge ids ascending: the stable sort keeps each pair in half-edge order)
+        half = (3 * scope[:, None] + np.arange(3)).reshape(-1)
+        local = np.argsort(key, kind="stable")
+        ks = key[local]
+        pair = np.flatnonzero(ks[1:] == ks[:-1])
+        h1, h2, order = half[local[pair]], half[local[pair + 1]], None
     t1, t2 = h1 // 3, h2 // 3
     look = ((tri_min[t1] < FLIP_BELOW) | (tri_min[t2] < FLIP_BELOW)) & (active[t1] | active[t2])
     h1, h2, t1, t2 = h1[look], h2[look], t1[look], t2[look]
     s1, s2 = h1 % 3, h2 % 3
-    p, q = a[h1], b[h1]
+    p, q = tv[t1, s1], tv[t1, (s1 + 1) % 3]
     c = tv[t1, (s1 + 2) % 3]
     d = tv[t2, (s2 + 2) % 3]
     # the flip is valid only for a convex pair: both new triangles turn the way the old one did
@@ -144,7 +170,7 @@ def _flip_round(work, tris, tv, init, X, L, tri_min, order, active):
     tri_min[t1[top]], tri_min[t2[top]] = new1[at], new2[at]
     active = np.zeros(m, bool)
     active[t1[cand]] = active[t2[cand]] = True  # (the flipped ones among them)
-    return order, active
+    return active, (t1[top], t2[top], c[top], d[top]), order
 
 
 def _apply_flips(work, tris, tv, t1, t2, p, q, c, d, s1, s2):
