@@ -119,6 +119,23 @@ def unique_inverse(a):
     return s[first], inverse
 
 
+def lexsort_unit(x, key):
+    """``np.lexsort((x, key))`` for int ``key`` (k,) and floats ``x`` (k,) in [0, 1] (up to rounding):
+    two stable sorts of nearly sorted arrays (the keys, then each key's rank plus half its ``x``)
+    instead of numpy's lexsort, several times slower on the few thousand rows met here. Where
+    rounding leaves two rows of one key out of ``x`` order, numpy's lexsort runs instead."""
+    if len(x) < 2 or x.min() < -0.25 or x.max() > 1.25:
+        return np.lexsort((x, key))
+    first = np.argsort(key, kind="stable")
+    step = np.diff(key[first]) != 0
+    rank = np.concatenate([[0], np.cumsum(step)])  # (each key's values lie in [rank, rank + 1/2])
+    order = first[np.argsort(rank + 0.5 * x[first], kind="stable")]
+    xs = x[order]
+    if not np.all(step | (xs[1:] >= xs[:-1])):  # (a row's place only moves within its key's run)
+        return np.lexsort((x, key))
+    return order
+
+
 def places_in(pool, values):
     """``np.searchsorted(pool, values)`` for ``values`` all drawn from the sorted distinct int ``pool``:
     through a table over the pool's range when that is compact (no binary search), else searchsorted."""

@@ -54,7 +54,7 @@ def _carrier_table(work):
     """Sorted carrier keys, parameters and ids of the new vertices lying on base edges (a
     :class:`CarrierTable`)."""
     on, key = _carrier_keys(work)
-    order = np.lexsort((work.cs[on], key))
+    order = arrays.lexsort_unit(work.cs[on], key)
     return CarrierTable(key[order], work.cs[on][order], on[order] + work.n)
 
 
