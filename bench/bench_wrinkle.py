@@ -61,6 +61,14 @@ pass and only those with both ends on carriers, the triangulations' angle tables
 their dynamic programme on nested lists), the two files' runs in turn, CPU best, load 2.4-3.4: on 50k
 insert_hanging 4.6 -> 3.1 ms and repair_hanging 9.8 -> 5.5 (aligned plan 91 -> 84); the hm08 presets
 (46 lines) 161 -> 84 and 162 -> 82 ms; ten lines on hm08 62 -> 23 and 110 -> 42 ms.
+A fifth round (byte-identical plans and stats on the grid, the forehead, the hm08 presets, two stress
+sets and the Apply Aging heads: flat gathers and one int64 key sort in the slab cut, the triangles'
+smallest angles carried from the fans to the flips and the stats, the fields' values at mesh vertices
+from the band's remembered closest points, hanging points read from lists, later flip rounds only
+around the active triangles, the carrier table sorted without np.lexsort), the two trees' plans in
+turn, best CPU of 8, load 8.7-11: aligned 50k 107.6 -> 85.1 ms, 1M 105.2 -> 92.3, forehead 57.0 ->
+52.3, the 10 wrinkles of the Apply Aging head 470.8 -> 379.9 (68k) and 459.3 -> 414.3 (50k);
+bisection 36-39 ms on the grids and 233-273 on the heads in both trees.
 """
 
 from __future__ import annotations
