@@ -67,6 +67,7 @@ from . import cutpoly
 from .cutfix import assemble_cut, insert_hanging, repair_hanging
 from .cutflip import improve_angles
 from .cutslide import slide_onto
+from .cutvert import carriers, key_order
 from .faces import corner_angles, initial_triangles
 from .tables import Columns, Neighbourhood, lengths
 
@@ -108,6 +109,7 @@ class CutWork:
         i64 = np.int64
         self.tv, self.tsrc = np.zeros((0, 3), i64), np.zeros(0, i64)
         self.tcw, self.alive = np.zeros((0, 3, 4)), np.zeros(0, bool)
+        self.tmin = np.zeros(0)  # each triangle's smallest angle (radians) where known, else nan
         self.tinit = np.zeros(0, i64)  # the initial triangle each one lies in (-1: a transition face)
         W = 3  # storage width: widened to the widest polygon so far (at most cutpoly.K corners)
         self.polys = Columns(
@@ -157,7 +159,10 @@ class CutWork:
         self._init_faces = np.concatenate([self._init_faces, faces])
         self.nbh.cover(arrays.sorted_unique(tri.reshape(-1)))
 
-    def _append_tris(self, tv, src, cw, tinit):
+    def _append_tris(self, tv, src, cw, tinit, angles=None):
+        """Append triangles ``tv`` (t, 3) of base faces ``src``, corner weights ``cw`` (t, 3, 4), initial
+        triangles ``tinit``; ``angles`` (t,): their smallest angles where known (nan: not yet)."""
+        self.tmin = np.concatenate([self.tmin, np.full(len(tv), np.nan) if angles is None else angles])
         self.tinit = np.concatenate([self.tinit, tinit])
         self.tv = np.concatenate([self.tv, tv])
         self.tsrc = np.concatenate([self.tsrc, src])
@@ -177,7 +182,8 @@ class CutWork:
         valid = np.arange(self.pv.shape[1])[None, :] < self.pn[p][:, None]
         ids, inv = arrays.unique_inverse(self.pv[p][valid])
         X = self.X(ids)
-        phi = np.asarray(field.phi(X), np.float64)
+        at = getattr(field.phi, "vertices", None)  # (a field may know its values at mesh vertices)
+        phi = np.asarray(field.phi(X) if at is None else at(self.V, ids, X, self.n), np.float64)
         if field.lipschitz is not None:
             p, valid, ids, inv, phi, X = _without_jumps(self, field.lipschitz, p, valid, ids, inv, phi, X)
             if not len(p):
@@ -188,7 +194,7 @@ class CutWork:
             moved = np.flatnonzero(slid != phi)  # (these vertices moved onto a level)
             phi, X[moved] = slid, self.X(ids[moved])
         before = phi
-        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, ids, X))
+        phi = _snap(phi, levels, np.asarray(field.snap), EDGE_SNAP * _longest_sides(self, p, valid, inv, X))
         if field.constrain:
             moved = np.flatnonzero(phi != before)
             self.snapped[self._batch] = (ids[moved], phi[moved])
@@ -230,8 +236,8 @@ class CutWork:
     def triangulate(self):
         """The alive polygons as triangles (the working triangles of the later steps)."""
         p = np.flatnonzero(self.palive)
-        tv, tcw, owner = cutpoly.best_fans(self.X, self.pv[p], self.pn[p], self.pcw[p])
-        self._append_tris(tv, self.psrc[p][owner], tcw, self.pinit[p][owner])
+        tv, tcw, owner, angles = cutpoly.best_fans(self.X, self.pv[p], self.pn[p], self.pcw[p], angles=True)
+        self._append_tris(tv, self.psrc[p][owner], tcw, self.pinit[p][owner], angles)
 
     def _root(self, lo, hi, c, plo, phi_):
         """Where ``phi`` reaches ``c`` on the segments lo-hi: ``(u, err)``, (k,) fractions from lo and
@@ -255,10 +261,7 @@ class CutWork:
         """Ids and fractions of the crossings (side lo-hi, level; every key of one pass at once): one
         new vertex per key, in key order; ``u_of(first)`` gives the fractions of the first rows of the
         keys (sorted by key)."""
-        order = np.lexsort((level, hi, lo))
-        first = np.ones(len(order), bool)
-        ls, hs, ks = lo[order], hi[order], level[order]
-        first[1:] = (ls[1:] != ls[:-1]) | (hs[1:] != hs[:-1]) | (ks[1:] != ks[:-1])
+        order, first = key_order(lo, hi, level, self.n + len(self.pos))
         group = np.cumsum(first) - 1
         rep = order[first]
         base = self.n + len(self.pos)
@@ -296,7 +299,7 @@ class CutWork:
     def _add_vertices(self, r, lo, hi, u, src, cwlo, cwhi):
         lo, hi, src = lo[r], hi[r], src[r]
         X = (1.0 - u)[:, None] * self.X(lo) + u[:, None] * self.X(hi)
-        carrier, cs, s_lo, s_hi = _carriers(self, lo, hi, u, src, cwlo[r], cwhi[r])
+        carrier, cs, s_lo, s_hi = carriers(self, lo, hi, u, src, cwlo[r], cwhi[r])
         self.cs_lo, self.cs_hi = np.concatenate([self.cs_lo, s_lo]), np.concatenate([self.cs_hi, s_hi])
         self.fcw_lo, self.fcw_hi = (
             np.concatenate([self.fcw_lo, cwlo[r]]),
@@ -351,18 +354,16 @@ def _without_jumps(work, bound, p, valid, ids, inv, phi, X):
     return p, valid, kept, inv, phi[at], X[at]
 
 
-def _longest_sides(work, p, ids, X):
-    """(len(ids),) the longest side of the polygons ``p`` at each of their corners ``ids`` (sorted,
-    at ``X``)."""
-    pv, pn = work.pv[p], work.pn[p]
-    k = np.arange(pv.shape[1])[None, :]
-    valid = k < pn[:, None]
-    nxt = np.take_along_axis(pv, np.where(k + 1 < pn[:, None], k + 1, 0), axis=1)[valid]
-    at_a, at_b = np.searchsorted(ids, pv[valid]), np.searchsorted(ids, nxt)
-    length = np.linalg.norm(X[at_a] - X[at_b], axis=1)
-    h = np.zeros(len(ids))
-    np.maximum.at(h, at_a, length)
-    np.maximum.at(h, at_b, length)
+def _longest_sides(work, p, valid, inv, X):
+    """(len(X),) the longest side of the polygons ``p`` at each of their distinct corners (positions
+    ``X``; ``inv`` maps the polygons' corners, ``valid`` (m, w) row by row, to them)."""
+    corner = np.zeros(valid.shape, np.int64)
+    corner[valid] = inv
+    after = np.take_along_axis(corner, cutpoly._next(work.pn[p], valid.shape[1]), axis=1)[valid]
+    length = lengths(np.take(X, inv, axis=0), np.take(X, after, axis=0))
+    h = np.zeros(len(X))
+    np.maximum.at(h, inv, length)
+    np.maximum.at(h, after, length)
     return h
 
 
@@ -384,55 +385,6 @@ def _snap(phi, levels, snap, extra=None):
         tol = np.maximum(tol, np.minimum(extra, room[best]))
     close = np.abs(phi - levels[best]) <= tol
     return np.where(close, levels[best], phi)
-
-
-def _carriers(work, lo, hi, u, src, cwlo, cwhi):
-    """The base edge each new vertex lies on (a, b; -1 inside a face) and its parameter from ``a``."""
-    n, fs = work.n, work.fs
-    k = len(lo)
-    carrier, cs = np.full((k, 2), -1, np.int64), np.zeros(k)
-    out_lo, out_hi = np.zeros(k), np.zeros(k)
-    both = (lo < n) & (hi < n)
-    if both.any():
-        r = np.flatnonzero(both)
-        size = fs[src[r] + 1] - fs[src[r]]
-        gap = (np.argmax(cwhi[r], axis=1) - np.argmax(cwlo[r], axis=1)) % size
-        edge = (gap == 1) | (gap == size - 1)
-        r = r[edge]
-        carrier[r, 0], carrier[r, 1], cs[r] = lo[r], hi[r], u[r]
-        out_hi[r] = 1.0
-    new = ~both
-    if new.any():
-        r = np.flatnonzero(new)
-        c_lo, s_lo = _on_carrier(work, lo[r])
-        c_hi, s_hi = _on_carrier(work, hi[r])
-        # a base end counts as on the other end's carrier when it is one of its two vertices
-        for a, b, sa in ((c_lo, c_hi, s_lo), (c_hi, c_lo, s_hi)):
-            base_end = a[:, 0] == -2
-            ends = a[:, 1]
-            at_a = base_end & (b[:, 0] == ends)
-            at_b = base_end & (b[:, 1] == ends)
-            a[at_a | at_b] = b[at_a | at_b]
-            sa[at_a], sa[at_b] = 0.0, 1.0
-        same = (c_lo[:, 0] >= 0) & np.all(c_lo == c_hi, axis=1)
-        rr = r[same]
-        carrier[rr] = c_lo[same]
-        cs[rr] = (1.0 - u[rr]) * s_lo[same] + u[rr] * s_hi[same]
-        out_lo[rr], out_hi[rr] = s_lo[same], s_hi[same]
-    return carrier, cs, out_lo, out_hi
-
-
-def _on_carrier(work, ids):
-    """Carrier (k, 2) and parameter of vertices ``ids``: a base vertex gives (-2, id)."""
-    n = work.n
-    c = np.full((len(ids), 2), -1, np.int64)
-    s = np.zeros(len(ids))
-    base = ids < n
-    c[base, 0], c[base, 1] = -2, ids[base]
-    new = np.flatnonzero(~base)
-    c[new] = work.carrier[ids[new] - n]
-    s[new] = work.cs[ids[new] - n]
-    return c, s
 
 
 def plan_cut_refinement(

@@ -29,15 +29,32 @@ class CarrierTable(tuple):
         step = keys[1:] != keys[:-1]
         table.distinct = keys[np.r_[True, step]] if len(keys) else keys
         table.comp = np.r_[0, np.cumsum(step)] + 0.5 * s if len(keys) else s
+        table._runs = None
         return table
+
+    def runs(self):
+        """``(span, s, ids)``: per carrier key (a Python int) its rows ``(start, stop)`` in the table, and
+        the parameters and ids as Python lists (made once, for :func:`_points_between`)."""
+        if self._runs is None:
+            keys, s, ids = self
+            first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if len(keys) else keys
+            stop = np.r_[first[1:], len(keys)] if len(keys) else keys
+            span = dict(zip(keys[first].tolist(), zip(first.tolist(), stop.tolist())))
+            self._runs = (span, s.tolist(), ids.tolist())
+        return self._runs
+
+
+def _carrier_keys(work):
+    """The new vertices lying on base edges (their numbers, (c,)) and their carriers' edge keys (c,)."""
+    on = np.flatnonzero(work.carrier[:, 0] >= 0)
+    return on, (work.carrier[on, 0] << _SHIFT) | work.carrier[on, 1]
 
 
 def _carrier_table(work):
     """Sorted carrier keys, parameters and ids of the new vertices lying on base edges (a
     :class:`CarrierTable`)."""
-    on = np.flatnonzero(work.carrier[:, 0] >= 0)
-    key = (work.carrier[on, 0] << _SHIFT) | work.carrier[on, 1]
-    order = np.lexsort((work.cs[on], key))
+    on, key = _carrier_keys(work)
+    order = arrays.lexsort_unit(work.cs[on], key)
     return CarrierTable(key[order], work.cs[on][order], on[order] + work.n)
 
 
@@ -97,16 +114,15 @@ def _inside(table, key, s0, s1):
 
 
 def _points_between(table, key, s0, s1):
-    """Ids and parameters of the carrier points strictly between s0 and s1, ordered from s0."""
-    keys, s, ids = table
-    a, b = np.searchsorted(keys, key, side="left"), np.searchsorted(keys, key, side="right")
-    seg, sid = s[a:b], ids[a:b]
+    """Ids and parameters of the carrier points on ``key`` (an int) strictly between s0 and s1, ordered
+    from s0 (two lists)."""
+    span, s, ids = table.runs()
+    a, b = span.get(key, (0, 0))
     lo, hi = min(s0, s1), max(s0, s1)
-    m = (seg > lo) & (seg < hi)
-    seg, sid = seg[m], sid[m]
+    inside = [i for i in range(a, b) if lo < s[i] < hi]
     if s1 < s0:
-        seg, sid = seg[::-1], sid[::-1]
-    return sid.tolist(), seg.tolist()
+        inside.reverse()
+    return [ids[i] for i in inside], [s[i] for i in inside]
 
 
 def _sides(work, table, a, b, src, cwa, cwb, use=None):
@@ -126,12 +142,30 @@ def _sides(work, table, a, b, src, cwa, cwb, use=None):
     if use is not None:
         look &= use.T.reshape(-1)
     sel = np.flatnonzero(look)
+    sel = sel[_on_one_carrier(work, table, np.take(af, sel), np.take(bf, sel))]
     j, i = sel % m, sel // m
     key, sa, sb = np.full(w * m, -1, np.int64), np.zeros(w * m), np.zeros(w * m)
     key[sel], sa[sel], sb[sel] = _edge_carriers(work, af[sel], bf[sel], src[j], cwa[j, i], cwb[j, i])
     need = np.zeros(m, bool)
     need[j[_inside(table, key[sel], sa[sel], sb[sel]) > 0]] = True
     return key.reshape(w, m), sa.reshape(w, m), sb.reshape(w, m), need
+
+
+def _on_one_carrier(work, table, a, b):
+    """(k,) bool: whether the sides ``a``-``b`` may lie on one base edge holding carrier points: two new
+    vertices on one carrier, a new vertex and an end of its carrier, or two base vertices whose edge
+    has points (a side failing this has none strictly inside; :func:`_edge_carriers` decides the rest)."""
+    n = work.n
+    an, bn = a >= n, b >= n
+    ca = np.take(work.carrier, np.where(an, a - n, 0), axis=0)
+    cb = np.take(work.carrier, np.where(bn, b - n, 0), axis=0)
+    same = (ca[:, 0] == cb[:, 0]) & (ca[:, 1] == cb[:, 1]) & (ca[:, 0] >= 0)
+    a_end = (ca[:, 0] == b) | (ca[:, 1] == b)
+    b_end = (cb[:, 0] == a) | (cb[:, 1] == a)
+    ok = np.where(an, np.where(bn, same, a_end), np.where(bn, b_end, False))
+    base = np.flatnonzero(~an & ~bn)
+    ok[base] = arrays.in_sorted(edge_keys(a[base], b[base]), table.distinct)
+    return ok
 
 
 def insert_hanging(work, p):
@@ -233,18 +267,22 @@ def repair_hanging(work):
     init = dict(zip(t[need].tolist(), work.tinit[t[need]].tolist()))
     all_ids = np.asarray([v for p in polys for v in p[1]], np.int64)
     Ps = np.split(work.X(all_ids), np.cumsum([len(p[1]) for p in polys])[:-1])
-    corners, new_s, new_i, o = [], [], [], 0
+    corners, new_s, new_i, angles, o = [], [], [], [], 0
     for (f, ids, _cws, side, parent), P, quality in zip(polys, Ps, _qualities(Ps)):
         k = len(ids)
         tris = _triangulate(P, side, quality)
         corners += [(o + a, o + b, o + c) for a, b, c in tris]
+        at = _triples(k)[1]
+        angles += [quality[at[a][c][b - a - 1]] for a, b, c in tris]  # (the triangles' smallest angles)
         new_s += [f] * len(tris)
         new_i += [init.get(parent, -1)] * len(tris)
         o += k
     if corners:
         idx = np.asarray(corners, np.int64)
         C = np.stack([c for p in polys for c in p[2]])
-        work._append_tris(all_ids[idx], np.asarray(new_s, np.int64), C[idx], np.asarray(new_i, np.int64))
+        work._append_tris(
+            all_ids[idx], np.asarray(new_s, np.int64), C[idx], np.asarray(new_i, np.int64), np.asarray(angles)
+        )
 
 
 def _polygon(table, corners, sides):
@@ -260,7 +298,7 @@ def _polygon(table, corners, sides):
         key, s0, s1 = sides[c]
         if key < 0:
             continue
-        pts, ss = _points_between(table, np.int64(key), s0, s1)
+        pts, ss = _points_between(table, key, s0, s1)
         for v, s in zip(pts, ss):
             f = (s - s0) / (s1 - s0)
             ids.append(v)
@@ -412,14 +450,18 @@ def assemble_cut(work, n, fv, fs, fingerprint, smooth, plan_cls):
     np.cumsum(np.bincount(used >> 2, minlength=len(cw)), out=indptr[1:])
     corner = np.repeat(fs[source], 3)[used >> 2] + (used & 3)  # entry (row r, slot s) at 4 r + s
     corner_w = csr_matrix(cw.reshape(-1)[used], corner, indptr, (len(cw), len(fv)))
-    Pt = np.ascontiguousarray(work.X(tri.reshape(-1)).reshape(-1, 3, 3).transpose(2, 1, 0))
-    angles = np.degrees(corner_angles(Pt).min(axis=1))
+    angles = work.tmin[keep]  # (radians; nan where not known)
+    unknown = np.flatnonzero(np.isnan(angles))
+    if len(unknown):
+        Pt = np.ascontiguousarray(work.X(tri[unknown].reshape(-1)).reshape(-1, 3, 3).transpose(2, 1, 0))
+        angles[unknown] = corner_angles(Pt).min(axis=1)
+    angles = np.degrees(angles)
     worst = int(np.argmin(angles))
     init = work.init_min_angle[arrays.in_sorted(work._init_faces, removed)] if len(work._init_faces) else []
     stats = {
         "method": "aligned",
         "placement": "smooth" if smooth else "flat",
-        "edges_split": int(len(arrays.sorted_distinct(_carrier_table(work)[0]))),
+        "edges_split": int(len(arrays.sorted_unique(_carrier_keys(work)[1]))),
         "bisections": 0,
         "vertices_added": int(len(work.pos)),
         "faces_removed": int(len(removed)),
