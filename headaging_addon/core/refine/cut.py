@@ -456,6 +456,7 @@ def plan_cut_refinement(
     evaluated), whatever the placement, and ``snapped`` {field number: (ids, levels)}, the
     vertices a constraining field took onto a level they lay beside (step 2).
     """
+    from .cutgrade import beyond_rows, rim_into_pieces, take_in_crossings
     from .plan import RefinementPlan, _check_mesh, empty_plan
     from .topology import topology_fingerprint
 
@@ -473,11 +474,19 @@ def plan_cut_refinement(
     work = CutWork(V, face_verts, face_starts, nbh)
     for b, field in enumerate(fields):
         work._batch = b
+        # cuts across a line (a field that does not constrain, after the line's rows) end at its rows
+        rows = fields[b - 1] if b and fields[b - 1].constrain and not field.constrain else None
+        held, start = (beyond_rows(work, rows) if rows is not None else None), len(work.pos)
+        if held is not None:
+            work.palive[held] = False
         work.cut(field, max_new_verts)
+        if held is not None:
+            work.palive[held] = True
+            take_in_crossings(work, held, start)
     if not len(work.pos):
         plan = empty_plan(V, face_verts, face_starts, topology=topology)
         return (plan, plan.vert_weights, work.snapped) if with_flat else plan
-    work.triangulate()
+    rim_into_pieces(work)  # (the polygons triangulated knowing all their points)
     repair_hanging(work)
     improve_angles(work)
     fp = topology.fingerprint if topology is not None else topology_fingerprint(face_verts, face_starts)

@@ -222,7 +222,7 @@ def repair_hanging(work):
     work.alive[t[need]] = False
     ring = _transition_faces(work, table)
     polys += _ring_polygons(work, table, ring)
-    work.ring = ring
+    work.ring = arrays.merge_sorted(work.ring, ring)
     if ring.size:
         work.faces = arrays.merge_sorted(work.faces, ring)
     work.changed = arrays.sorted_unique(
@@ -271,6 +271,12 @@ def _polygon(table, corners, sides):
             cws.append((1.0 - f) * wp + f * wq)
             side.append(c)
     return ids, cws, side
+
+
+def transition_faces(work):
+    """The transition ring of ``work`` (:func:`_transition_faces`) as it stands."""
+    table = _carrier_table(work)
+    return _transition_faces(work, table) if len(table[0]) else np.zeros(0, np.int64)
 
 
 def _transition_faces(work, table):

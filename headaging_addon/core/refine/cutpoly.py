@@ -206,11 +206,51 @@ def _pieces(work, p, ph, pv, pcw, pb, valid, k_lo, ncut, levels, cid, crow, cw):
     new_cw = np.zeros((P, width, 4))
     new_cw[rows, slot] = table[wid.reshape(P, 3 * kp)[rows, flat]]
     good = (count >= 3) & _has_area(work, new_v, count)
+    flat = np.flatnonzero(~good & (count >= 3))
+    if len(flat):  # a piece of corners in line: the piece beside its longest side takes its corners
+        new_v, count, new_cw = _take_in_line(work, new_v, count, new_cw, owner, good, flat)
     work.palive[p] = False
     work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[p]]))
     work.append_polygons(
         new_v[good], count[good], work.psrc[p][owner[good]], new_cw[good], work.pinit[p][owner[good]]
     )
+
+
+def _take_in_line(work, pv, pn, pcw, owner, good, flat):
+    """The pieces ``pv`` (P, w), ``pn``, ``pcw`` with the corners of each piece ``flat`` (corners in
+    line, dropped) put, in order, into the side of a kept piece of the same polygon (``good``,
+    ``owner``) that joins its two ends: else they would hang on that side (a T-junction)."""
+    pv, pn, pcw = [x.tolist() for x in (pv, pn)] + [list(pcw)]
+    for f in flat.tolist():
+        ids = pv[f][: pn[f]]
+        X = work.X(np.asarray(ids, np.int64))
+        d = X - X[0]
+        axis = d[np.argmax(np.linalg.norm(d, axis=1))]
+        t = d @ axis
+        order = np.argsort(t, kind="stable")
+        a, b = ids[order[0]], ids[order[-1]]
+        for g in np.flatnonzero(good & (owner == owner[f])).tolist():
+            k = pn[g]
+            row = pv[g][:k]
+            for c in range(k):
+                if {row[c], row[(c + 1) % k]} != {a, b}:
+                    continue
+                run = order[1:-1] if row[c] == a else order[1:-1][::-1]
+                inner = [i for i in run.tolist() if ids[i] not in (a, b)]
+                if not inner or k + len(inner) > K:
+                    break
+                new_row = row[: c + 1] + [ids[i] for i in inner] + row[c + 1 :]
+                cw = np.concatenate([pcw[g][: c + 1], pcw[f][inner], pcw[g][c + 1 : k]])
+                pn[g] = len(new_row)
+                pv[g], pcw[g] = new_row, cw
+                break
+    width = max(pn)
+    out_v = np.full((len(pv), width), -1, np.int64)
+    out_cw = np.zeros((len(pv), width, 4))
+    for i, (row, cw) in enumerate(zip(pv, pcw)):
+        out_v[i, : pn[i]] = row[: pn[i]]
+        out_cw[i, : pn[i]] = cw[: pn[i]]
+    return out_v, np.asarray(pn, np.int64), out_cw
 
 
 def _has_area(work, pv, pn):

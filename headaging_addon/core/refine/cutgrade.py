@@ -1,0 +1,233 @@
+"""The transition ring of a cut refinement (:mod:`.cut`): the pieces beside a wrinkle band's rows.
+
+Beside a band most pieces of the cut are coarse (a base face, or what lies beyond the band's last
+row) with many close new vertices along one side. Fanned from a far corner, such a piece gives long
+thin triangles whose planes follow chords under the curved skin: their lean from the surface normal
+shows as streaks in smooth shading. Three steps shorten them:
+
+- the cuts across a line (the field after the line's rows) end at the rows: the pieces beyond the
+  outermost rows are held out of that cut (:func:`beyond_rows`), then take in the crossings made on
+  their sides (:func:`take_in_crossings`), so the cuts do not run on to the faces' rims;
+- the faces beyond the fields with new vertices on their sides (the transition ring) join the
+  working set before anything is triangulated, so every piece is triangulated knowing all its
+  points (:func:`rim_into_pieces`);
+- a long side of a wide piece, lying on a side of the initial triangles, is split where the points
+  at its ends are much closer than its length (:func:`split_long_sides`): pieces of equal length in
+  the metric ``dx / h(x)``, ``h(x) = min(s0 + GROWTH x, s1 + GROWTH (L - x))``.
+
+Pieces with new corners are then triangulated with the largest smallest angle
+(:func:`.cutpoly._no_flat_triangles`), the others fanned (:func:`.cutpoly.best_fans`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import arrays
+from ..errors import HeadagingError
+from . import cutpoly
+from .cutfix import insert_hanging, transition_faces
+
+GROWTH = 0.6  # how fast the spacing of a split grows away from a side's ends (slope)
+SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
+SHORTEST_NEW = 0.1  # the same at a new vertex
+LONG_SIDE = 0.25  # a side shorter than this part of its polygon's longest is not split
+WIDE = 0.25  # nor one of a polygon lower over it than this times LONG_SIDE times its length
+END_ANGLE = np.radians(4.0)  # a side with a sharper corner of its polygon at an end is not split
+
+
+def beyond_rows(work, rows):
+    """The alive working polygons (ids) that lie beyond the outermost levels of the field ``rows``
+    (every corner within half the last gap of the first level or below it, or of the last or above,
+    and one farther than that gap): the pieces between a band's last row and its faces' rims."""
+    p = np.flatnonzero(work.palive)
+    levels = np.asarray(rows.levels, np.float64)
+    if not len(p) or len(levels) < 2:
+        return p[:0]
+    pn, pv = work.pn[p], work.pv[p]
+    valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
+    ids, inv = np.unique(pv[valid], return_inverse=True)
+    phi = np.full(valid.shape, np.nan)
+    phi[valid] = np.asarray(rows.phi(work.X(ids)), np.float64)[inv]
+    lo = levels[0] + 0.5 * (levels[1] - levels[0])
+    hi = levels[-1] - 0.5 * (levels[-1] - levels[-2])
+    # (a thin piece along the last row, narrower than the gap before it, is cut as the rows are)
+    below = np.where(valid, phi <= lo, True).all(axis=1)
+    below &= np.where(valid, phi, np.inf).min(axis=1) < levels[0] - (levels[1] - levels[0])
+    above = np.where(valid, phi >= hi, True).all(axis=1)
+    above &= np.where(valid, phi, -np.inf).max(axis=1) > levels[-1] + (levels[-1] - levels[-2])
+    return p[below | above]
+
+
+def take_in_crossings(work, p, start):
+    """Put into the polygons ``p`` the new vertices from ``start`` on that lie on their sides (made on
+    the same side of a polygon next to them, as that vertex's ``par`` ends), in order along each."""
+    if start == len(work.pos) or not len(p):
+        return
+    j = np.arange(start, len(work.pos))
+    key = work.par[j, 0] * (work.n + len(work.pos)) + work.par[j, 1]
+    order = np.lexsort((work.u[j], key))
+    key, j = key[order], j[order]
+
+    size = work.n + len(work.pos)
+    for q in p.tolist():
+        k = int(work.pn[q])
+        ids, cws = work.pv[q, :k].tolist(), work.pcw[q, :k]
+        out_v, out_c = [], []
+        for c in range(k):
+            a, b = ids[c], ids[(c + 1) % k]
+            out_v.append(a)
+            out_c.append(cws[c])
+            kk = min(a, b) * size + max(a, b)
+            lo, hi = np.searchsorted(key, kk), np.searchsorted(key, kk, side="right")
+            on = j[lo:hi].tolist() if a < b else j[lo:hi][::-1].tolist()
+            for v in on:
+                f = work.u[v] if a < b else 1.0 - work.u[v]
+                out_v.append(work.n + v)
+                out_c.append((1.0 - f) * cws[c] + f * cws[(c + 1) % k])
+        if len(out_v) == k:
+            continue
+        if len(out_v) > cutpoly.K:
+            raise HeadagingError("a piece beyond a band's rows has more corners than the working arrays hold")
+        work.palive[q] = False
+        work.append_polygons(
+            np.asarray([out_v]),
+            np.asarray([len(out_v)]),
+            work.psrc[[q]],
+            np.stack(out_c)[None],
+            work.pinit[[q]],
+        )
+        work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[[q]]]))
+
+
+def rim_into_pieces(work):
+    """Triangulate the working polygons knowing all their points: the faces beyond the cut fields with
+    new vertices on their sides (the transition ring) join the working set, every polygon takes in the
+    new vertices on its sides, and then each is triangulated (:func:`triangulate_pieces`)."""
+    ring = transition_faces(work)
+    if len(ring):
+        work.activate(ring)
+        work.ring = ring
+    insert_hanging(work, np.flatnonzero(work.palive))
+    start = len(work.pos)
+    if split_long_sides(work):
+        take_in_crossings(
+            work, np.flatnonzero(work.palive), start
+        )  # its points hang on the faces beyond too (a second ring)
+        more = transition_faces(work)
+        if len(more):
+            work.activate(more)
+            work.ring = arrays.merge_sorted(work.ring, more)
+        insert_hanging(work, np.flatnonzero(work.palive))
+    triangulate_pieces(work, np.flatnonzero(work.palive))
+
+
+def split_long_sides(work):
+    """New vertices on the sides of working polygons that lie on base edges, where a side is long for
+    the spacing at its ends (``s``: the other side at each end in the polygon, the smaller over the
+    polygons holding the side): ``n`` pieces of equal length in the metric ``dx / h(x)``, ``h`` the size
+    field along it, ``n`` its length in that metric, rounded. Returns how many were made."""
+    p = np.flatnonzero(work.palive)
+    pn, pv, pcw, src = work.pn[p], work.pv[p], work.pcw[p], work.psrc[p]
+    rows = np.arange(len(p))[:, None]
+    width = pv.shape[1]
+    valid = np.arange(width)[None, :] < pn[:, None]
+    nxt = cutpoly._next(pn, width)
+    prv = np.where(np.arange(width)[None, :] > 0, np.arange(width)[None, :] - 1, (pn - 1)[:, None])
+    X = work.X(np.where(valid, pv, 0).reshape(-1)).reshape(len(p), width, 3)
+    side = np.linalg.norm(X[rows, nxt] - X, axis=2)  # from slot i to the next
+    s_a = side[rows, prv]  # the side before slot i (ending at its first end)
+    s_b = side[rows, nxt]  # the side after the next slot
+    a, b = pv, pv[rows, nxt]
+    e0, e1 = X[rows, prv] - X, X[rows, nxt] - X
+    cos = np.einsum("pkc,pkc->pk", e0, e1) / np.maximum(
+        np.linalg.norm(e0, axis=2) * np.linalg.norm(e1, axis=2), 1e-300
+    )
+    corner = np.arccos(np.clip(cos, -1.0, 1.0))  # the polygon's angle at each slot
+    sharp = np.minimum(corner, corner[rows, nxt])  # the smaller at the two ends of side i
+    # on a side of the initial triangles (a base edge or a quad's diagonal): two face corners hold it
+    on = ((pcw[valid] != 0) | (pcw[rows, nxt][valid] != 0)).sum(axis=1) <= 2
+    q, i = np.nonzero(valid)
+    q, i = q[on], i[on]
+    lo, hi = np.minimum(a[q, i], b[q, i]), np.maximum(a[q, i], b[q, i])
+    flip = a[q, i] > b[q, i]
+    sl = np.where(flip, s_b[q, i], s_a[q, i])  # the spacing at lo, at hi
+    sh = np.where(flip, s_a[q, i], s_b[q, i])
+    L = side[q, i]
+    d = np.where(valid[:, :, None], X - X[:, :1], 0.0)
+    area = 0.5 * np.linalg.norm(np.cross(d[:, :-1], d[:, 1:]).sum(axis=1), axis=1)
+    # of its polygon's longest side, and the polygon's height over it in units of its length
+    share = np.minimum(L / np.where(valid, side, 0.0).max(axis=1)[q], 2.0 * area[q] / L**2 / WIDE)
+    share = np.where(sharp[q, i] >= END_ANGLE, share, 0.0)  # (points beside a sharp corner: slivers)
+    order = np.lexsort((hi, lo))
+    lo, hi, sl, sh, L, q, i, flip, share = (x[order] for x in (lo, hi, sl, sh, L, q, i, flip, share))
+    first = np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])]
+    group = np.cumsum(first) - 1
+    s_lo = np.minimum.reduceat(sl, np.flatnonzero(first))
+    s_hi = np.minimum.reduceat(sh, np.flatnonzero(first))
+    g = np.flatnonzero(first)
+    # a point close to a base corner makes a sliver with the corners beyond: not closer than SHORTEST
+    s_lo = np.maximum(s_lo, np.where(lo[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
+    s_hi = np.maximum(s_hi, np.where(hi[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
+    # only the long sides of their polygons (short ones between close crossings stay whole)
+    s_lo = np.where(np.minimum.reduceat(share, g) >= LONG_SIDE, s_lo, np.inf)
+    u = [_graded_split(float(x), float(y), float(z)) for x, y, z in zip(L[g], s_lo, s_hi)]
+    count = np.array([len(x) for x in u], np.int64)
+    if not count.sum():
+        return 0
+    del group
+    r = np.repeat(g, count)
+    uu = np.concatenate(u)
+    cw_a, cw_b = pcw[q[r], i[r]], pcw[q[r], nxt[q[r], i[r]]]
+    cwlo, cwhi = np.where(flip[r][:, None], cw_b, cw_a), np.where(flip[r][:, None], cw_a, cw_b)
+    work._slide = 0.0
+    base = work.n + len(work.pos)
+    work._add_vertices(np.arange(len(r)), lo[r], hi[r], uu, src[q[r]], cwlo, cwhi)
+    labels = work.labels
+    for k, (x, y) in enumerate(zip(lo[r].tolist(), hi[r].tolist())):
+        if x in labels and y in labels:
+            lab = tuple(z for z in labels[x] if z in labels[y])
+            if lab:
+                labels[base + k] = lab
+    return len(r)
+
+
+def _graded_split(L, s0, s1):
+    """Fractions (m,) in (0, 1) of the points splitting a segment of length ``L`` whose ends ask for
+    spacings ``s0`` and ``s1``: equal steps of ``F(x) = integral dx / h``, ``h = min(s0 + G x,
+    s1 + G (L - x))`` (``G`` = :data:`GROWTH`)."""
+    if not np.isfinite(s0):
+        return np.zeros(0)
+    x = np.linspace(0.0, L, 65)
+    h = np.minimum(s0 + GROWTH * x, s1 + GROWTH * (L - x))
+    F = np.concatenate([[0.0], np.cumsum(0.5 * (1.0 / h[1:] + 1.0 / h[:-1]) * np.diff(x))])
+    n = int(np.floor(F[-1] + 0.5))
+    if n < 2:
+        return np.zeros(0)
+    return np.interp(np.arange(1, n) * F[-1] / n, F, x) / L
+
+
+def triangulate_pieces(work, p):
+    """Triangulate the working polygons ``p`` into working triangles: a piece of four corners or more
+    with new ones with the largest smallest angle (:func:`.cutpoly._no_flat_triangles`), the others
+    by :func:`.cutpoly.best_fans`."""
+    pn, pv = work.pn[p], work.pv[p]
+    valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
+    has_new = ((pv >= work.n) & valid).any(axis=1) & (pn >= 4)
+    tris = []  # (ids (t, 3), corner weights (t, 3, 4), piece (t,))
+    for r in np.flatnonzero(has_new).tolist():
+        k = int(pn[r])
+        ids = pv[r, :k]
+        T = cutpoly._no_flat_triangles(work.X(ids))
+        tris.append((ids[T], work.pcw[p[r], :k][T], np.full(len(T), p[r])))
+    f = np.flatnonzero(~has_new)
+    if len(f):
+        tv, tcw, owner = cutpoly.best_fans(work.X, work.pv[p[f]], work.pn[p[f]], work.pcw[p[f]])
+        tris.append((tv, tcw, p[f][owner]))
+    if not tris:
+        return
+    tv = np.concatenate([t[0] for t in tris])
+    owner = np.concatenate([t[2] for t in tris])
+    order = np.argsort(owner, kind="stable")
+    tv, tcw, owner = tv[order], np.concatenate([t[1] for t in tris])[order], owner[order]
+    work._append_tris(tv, work.psrc[owner], tcw, work.pinit[owner])
