@@ -171,6 +171,8 @@ def split_long_sides(work):
     s_hi = np.maximum(s_hi, np.where(hi[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
     # only the long sides of their polygons (short ones between close crossings stay whole)
     s_lo = np.where(np.minimum.reduceat(share, g) >= LONG_SIDE, s_lo, np.inf)
+    work._mark_on_line(np.zeros(0, np.int64))  # (a side between two rows, inside a band: not split)
+    s_lo = np.where(work.on_line[lo[g]] & work.on_line[hi[g]], np.inf, s_lo)
     u = [_graded_split(float(x), float(y), float(z)) for x, y, z in zip(L[g], s_lo, s_hi)]
     count = np.array([len(x) for x in u], np.int64)
     if not count.sum():
