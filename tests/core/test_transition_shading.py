@@ -74,7 +74,7 @@ def test_bisection_leans_little_at_its_new_edge_vertices(measured):
 @pytest.mark.xfail(
     strict=True,
     reason="issue 14: the transition ring's pieces are still fanned long beside the band (aligned today: "
-    "tilt p95 6.0 degrees, longest side p95 12.0 mm, core.refine.cutgrade; before it 8.4 and 14.2; "
+    "tilt p95 6.1 degrees, longest side p95 12.2 mm, core.refine.cutgrade; before it 8.4 and 14.2; "
     "bisection 4.2 and 3.5)",
 )
 def test_aligned_transition_leans_no_more_than_halfway_to_bisection(measured):

@@ -28,7 +28,7 @@ from ..errors import HeadagingError
 from . import cutpoly
 from .cutfix import insert_hanging, transition_faces
 
-GROWTH = 2.2  # how fast the spacing of a split grows away from a side's ends (slope)
+GROWTH = 1.7  # how fast the spacing of a split grows away from a side's ends (slope)
 SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
 SHORTEST_NEW = 0.1  # the same at a new vertex
 LONG_SIDE = 0.25  # a side shorter than this part of its polygon's longest is not split
