@@ -458,7 +458,7 @@ def plan_cut_refinement(
     evaluated), whatever the placement, and ``snapped`` {field number: (ids, levels)}, the
     vertices a constraining field took onto a level they lay beside (step 2).
     """
-    from .cutgrade import beyond_rows, rim_into_pieces, take_in_crossings
+    from .cutgrade import cut_to_rows, rim_into_pieces
     from .plan import RefinementPlan, _check_mesh, empty_plan
     from .topology import topology_fingerprint
 
@@ -474,17 +474,8 @@ def plan_cut_refinement(
         *(() if topology is None else (topology.vc_indptr, topology.vc_corners, topology.vc_faces)),
     )
     work = CutWork(V, face_verts, face_starts, nbh)
-    for b, field in enumerate(fields):
-        work._batch = b
-        # cuts across a line (a field that does not constrain, after the line's rows) end at its rows
-        rows = fields[b - 1] if b and fields[b - 1].constrain and not field.constrain else None
-        held, start = (beyond_rows(work, rows) if rows is not None else None), len(work.pos)
-        if held is not None:
-            work.palive[held] = False
-        work.cut(field, max_new_verts)
-        if held is not None:
-            work.palive[held] = True
-            take_in_crossings(work, held, start)
+    for b in range(len(fields)):
+        cut_to_rows(work, fields, b, max_new_verts)
     if not len(work.pos):
         plan = empty_plan(V, face_verts, face_starts, topology=topology)
         return (plan, plan.vert_weights, work.snapped) if with_flat else plan

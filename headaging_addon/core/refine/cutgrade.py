@@ -27,6 +27,7 @@ from .. import arrays
 from ..errors import HeadagingError
 from . import cutpoly
 from .cutfix import insert_hanging, transition_faces
+from .cuttri import no_flat_triangulations
 
 GROWTH = 1.7  # how fast the spacing of a split grows away from a side's ends (slope)
 SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
@@ -34,6 +35,21 @@ SHORTEST_NEW = 0.1  # the same at a new vertex
 LONG_SIDE = 0.25  # a side shorter than this part of its polygon's longest is not split
 WIDE = 0.25  # nor one of a polygon lower over it than this times LONG_SIDE times its length
 END_ANGLE = np.radians(4.0)  # a side with a sharper corner of its polygon at an end is not split
+
+
+def cut_to_rows(work, fields, b, max_new):
+    """Cut ``work`` along ``fields[b]`` (:meth:`.cut.CutWork.cut`); a cut across a line (a field that
+    does not constrain, after the line's rows) ends at the rows: the pieces beyond them
+    (:func:`beyond_rows`) are held out and then take in the crossings made on their sides."""
+    work._batch, field = b, fields[b]
+    rows = fields[b - 1] if b and fields[b - 1].constrain and not field.constrain else None
+    held, start = (beyond_rows(work, rows) if rows is not None else None), len(work.pos)
+    if held is not None:
+        work.palive[held] = False
+    work.cut(field, max_new)
+    if held is not None:
+        work.palive[held] = True
+        take_in_crossings(work, held, start)
 
 
 def beyond_rows(work, rows):
@@ -65,39 +81,47 @@ def take_in_crossings(work, p, start):
     if start == len(work.pos) or not len(p):
         return
     j = np.arange(start, len(work.pos))
-    key = work.par[j, 0] * (work.n + len(work.pos)) + work.par[j, 1]
+    size = work.n + len(work.pos)
+    key = work.par[j, 0] * size + work.par[j, 1]
     order = np.lexsort((work.u[j], key))
     key, j = key[order], j[order]
-
-    size = work.n + len(work.pos)
-    for q in p.tolist():
-        k = int(work.pn[q])
-        ids, cws = work.pv[q, :k].tolist(), work.pcw[q, :k]
-        out_v, out_c = [], []
-        for c in range(k):
-            a, b = ids[c], ids[(c + 1) % k]
-            out_v.append(a)
-            out_c.append(cws[c])
-            kk = min(a, b) * size + max(a, b)
-            lo, hi = np.searchsorted(key, kk), np.searchsorted(key, kk, side="right")
-            on = j[lo:hi].tolist() if a < b else j[lo:hi][::-1].tolist()
-            for v in on:
-                f = work.u[v] if a < b else 1.0 - work.u[v]
-                out_v.append(work.n + v)
-                out_c.append((1.0 - f) * cws[c] + f * cws[(c + 1) % k])
-        if len(out_v) == k:
-            continue
-        if len(out_v) > cutpoly.K:
-            raise HeadagingError("a piece beyond a band's rows has more corners than the working arrays hold")
-        work.palive[q] = False
-        work.append_polygons(
-            np.asarray([out_v]),
-            np.asarray([len(out_v)]),
-            work.psrc[[q]],
-            np.stack(out_c)[None],
-            work.pinit[[q]],
-        )
-        work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[[q]]]))
+    pn, pv, pcw = work.pn[p], work.pv[p], work.pcw[p]
+    w = int(pn.max())
+    pv, pcw = pv[:, :w], pcw[:, :w]
+    valid = np.arange(w)[None, :] < pn[:, None]
+    nxt = cutpoly._next(pn, w)
+    a, b = pv, pv[np.arange(len(p))[:, None], nxt]
+    kk = np.minimum(a, b) * size + np.maximum(a, b)
+    lo = np.searchsorted(key, kk)
+    cnt = np.where(valid, np.searchsorted(key, kk, side="right") - lo, 0)
+    grow = np.flatnonzero(cnt.sum(axis=1) > 0)
+    if not len(grow):
+        return
+    pn, pv, pcw, nxt, valid, lo, cnt, a, b = (x[grow] for x in (pn, pv, pcw, nxt, valid, lo, cnt, a, b))
+    total = pn + cnt.sum(axis=1)
+    if total.max() > cutpoly.K:
+        raise HeadagingError("a piece beyond a band's rows has more corners than the working arrays hold")
+    q, c = np.nonzero(valid)  # row by row: each corner, then the points on the side after it
+    run = 1 + cnt[q, c]
+    q, c, t = np.repeat(q, run), np.repeat(c, run), arrays.ranges(np.zeros(len(run), np.int64), run) - 1
+    pt = t >= 0
+    up = a[q, c] < b[q, c]
+    at = np.where(up, lo[q, c] + t, lo[q, c] + cnt[q, c] - 1 - t)[pt]
+    v = j[at]
+    f = np.where(up[pt], work.u[v], 1.0 - work.u[v])
+    ids = pv[q, c].copy()
+    ids[pt] = work.n + v
+    cw = pcw[q, c].copy()
+    cw[pt] = (1.0 - f)[:, None] * pcw[q[pt], c[pt]] + f[:, None] * pcw[q[pt], nxt[q[pt], c[pt]]]
+    slot = np.arange(len(q)) - (np.cumsum(total) - total)[q]
+    width = int(total.max())
+    out_v = np.full((len(grow), width), -1, np.int64)
+    out_c = np.zeros((len(grow), width, 4))
+    out_v[q, slot], out_c[q, slot] = ids, cw
+    old = p[grow]
+    work.palive[old] = False
+    work.append_polygons(out_v, total, work.psrc[old], out_c, work.pinit[old])
+    work.changed = arrays.sorted_unique(np.concatenate([work.changed, work.psrc[old]]))
 
 
 def rim_into_pieces(work):
@@ -162,7 +186,6 @@ def split_long_sides(work):
     order = np.lexsort((hi, lo))
     lo, hi, sl, sh, L, q, i, flip, share = (x[order] for x in (lo, hi, sl, sh, L, q, i, flip, share))
     first = np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])]
-    group = np.cumsum(first) - 1
     s_lo = np.minimum.reduceat(sl, np.flatnonzero(first))
     s_hi = np.minimum.reduceat(sh, np.flatnonzero(first))
     g = np.flatnonzero(first)
@@ -173,13 +196,10 @@ def split_long_sides(work):
     s_lo = np.where(np.minimum.reduceat(share, g) >= LONG_SIDE, s_lo, np.inf)
     work._mark_on_line(np.zeros(0, np.int64))  # (a side between two rows, inside a band: not split)
     s_lo = np.where(work.on_line[lo[g]] & work.on_line[hi[g]], np.inf, s_lo)
-    u = [_graded_split(float(x), float(y), float(z)) for x, y, z in zip(L[g], s_lo, s_hi)]
-    count = np.array([len(x) for x in u], np.int64)
+    count, uu = _graded_splits(L[g], s_lo, s_hi)
     if not count.sum():
         return 0
-    del group
     r = np.repeat(g, count)
-    uu = np.concatenate(u)
     cw_a, cw_b = pcw[q[r], i[r]], pcw[q[r], nxt[q[r], i[r]]]
     cwlo, cwhi = np.where(flip[r][:, None], cw_b, cw_a), np.where(flip[r][:, None], cw_a, cw_b)
     work._slide = 0.0
@@ -194,19 +214,31 @@ def split_long_sides(work):
     return len(r)
 
 
-def _graded_split(L, s0, s1):
-    """Fractions (m,) in (0, 1) of the points splitting a segment of length ``L`` whose ends ask for
-    spacings ``s0`` and ``s1``: equal steps of ``F(x) = integral dx / h``, ``h = min(s0 + G x,
-    s1 + G (L - x))`` (``G`` = :data:`GROWTH`)."""
-    if not np.isfinite(s0):
-        return np.zeros(0)
-    x = np.linspace(0.0, L, 65)
+def _graded_splits(L, s0, s1):
+    """Points splitting segments of lengths ``L`` (g,) whose ends ask for spacings ``s0``, ``s1`` (g,;
+    ``s0`` infinite: not split): equal steps of ``F(x) = integral dx / h``, ``h = min(s0 + G x,
+    s1 + G (L - x))`` (``G`` = :data:`GROWTH`; trapezoids on 64 steps), as many as ``F(L)`` rounded.
+    Returns ``(count (g,), fractions (count.sum(),) in (0, 1), segment by segment, increasing)``."""
+    g = np.flatnonzero(np.isfinite(s0))
+    count = np.zeros(len(L), np.int64)
+    if not len(g):
+        return count, np.zeros(0)
+    L, s0, s1 = L[g, None], s0[g, None], s1[g, None]
+    x = np.arange(65.0)[None, :] * (L / 64.0)
+    x[:, -1] = L[:, 0]
     h = np.minimum(s0 + GROWTH * x, s1 + GROWTH * (L - x))
-    F = np.concatenate([[0.0], np.cumsum(0.5 * (1.0 / h[1:] + 1.0 / h[:-1]) * np.diff(x))])
-    n = int(np.floor(F[-1] + 0.5))
-    if n < 2:
-        return np.zeros(0)
-    return np.interp(np.arange(1, n) * F[-1] / n, F, x) / L
+    F = np.zeros((len(g), 65))
+    np.cumsum(0.5 * (1.0 / h[:, 1:] + 1.0 / h[:, :-1]) * np.diff(x, axis=1), axis=1, out=F[:, 1:])
+    n = np.floor(F[:, -1] + 0.5).astype(np.int64)
+    n = np.where(n < 2, 1, n)  # (fewer than two pieces: no point)
+    count[g] = n - 1
+    r = np.repeat(np.arange(len(g)), n - 1)
+    k = arrays.ranges(np.ones(len(g), np.int64), n - 1)
+    target = k * F[r, -1] / n[r]
+    at = (F[r] <= target[:, None]).sum(axis=1) - 1  # np.interp(target, F[r], x[r]), row by row
+    F0, F1, x0, x1 = F[r, at], F[r, at + 1], x[r, at], x[r, at + 1]
+    u = np.where(target == F0, x0, (x1 - x0) / (F1 - F0) * (target - F0) + x0)
+    return count, u / L[r, 0]
 
 
 def triangulate_pieces(work, p):
@@ -217,11 +249,18 @@ def triangulate_pieces(work, p):
     valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
     has_new = ((pv >= work.n) & valid).any(axis=1) & (pn >= 4)
     tris = []  # (ids (t, 3), corner weights (t, 3, 4), piece (t,))
-    for r in np.flatnonzero(has_new).tolist():
-        k = int(pn[r])
-        ids = pv[r, :k]
-        T = cutpoly._no_flat_triangles(work.X(ids))
-        tris.append((ids[T], work.pcw[p[r], :k][T], np.full(len(T), p[r])))
+    r = np.flatnonzero(has_new)
+    for k in np.unique(pn[r]).tolist():
+        rk = r[pn[r] == k]
+        ids = pv[rk, :k]
+        T = no_flat_triangulations(work.X(ids.reshape(-1)).reshape(len(rk), k, 3))  # (m, k - 2, 3)
+        tris.append(
+            (
+                np.take_along_axis(ids, T.reshape(len(rk), -1), axis=1).reshape(-1, 3),
+                work.pcw[p[rk][:, None], T.reshape(len(rk), -1)].reshape(-1, 3, 4),
+                np.repeat(p[rk], k - 2),
+            )
+        )
     f = np.flatnonzero(~has_new)
     if len(f):
         tv, tcw, owner = cutpoly.best_fans(work.X, work.pv[p[f]], work.pn[p[f]], work.pcw[p[f]])
