@@ -71,13 +71,10 @@ def test_bisection_leans_little_at_its_new_edge_vertices(measured):
     assert np.percentile(reach, 95) < 5.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 14: the transition ring's pieces are still fanned long beside the band (aligned today: "
-    "tilt p95 6.1 degrees, longest side p95 12.2 mm, core.refine.cutgrade; before it 8.4 and 14.2; "
-    "bisection 4.2 and 3.5)",
-)
 def test_aligned_transition_leans_no_more_than_halfway_to_bisection(measured):
+    # measured: tilt p95 5.67 degrees, longest side p95 7.63 mm (629 vertices on edges) with the
+    # pieces beside the band fanned from centre points (core.refine.cutcentre); 6.1 and 12.2 before
+    # them, 8.4 and 14.2 before the graded transition (core.refine.cutgrade)
     tilt, reach = measured["aligned"]
     assert len(tilt) > 300
     assert np.percentile(tilt, 95) <= 6.0

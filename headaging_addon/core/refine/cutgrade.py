@@ -16,7 +16,10 @@ shows as streaks in smooth shading. Three steps shorten them:
   the metric ``dx / h(x)``, ``h(x) = min(s0 + GROWTH x, s1 + GROWTH (L - x))``.
 
 Pieces with new corners are then triangulated with the largest smallest angle
-(:func:`.cutpoly._no_flat_triangles`), the others fanned (:func:`.cutpoly.best_fans`).
+(:func:`.cuttri.no_flat_triangulations`, all pieces of one corner count at once); those of
+:data:`CENTRE_MIN` corners or more are fanned from a new vertex at their centroid instead
+(:func:`.cutcentre.centre_fans`) unless that fan's smallest angle is below the triangulation's and
+:data:`FLOOR`; the others are fanned (:func:`.cutpoly.best_fans`).
 """
 
 from __future__ import annotations
@@ -26,10 +29,12 @@ import numpy as np
 from .. import arrays
 from ..errors import HeadagingError
 from . import cutpoly
+from .cutcentre import centre_fans
 from .cutfix import insert_hanging, transition_faces
 from .cuttri import no_flat_triangulations
+from .faces import corner_angles
 
-GROWTH = 1.7  # how fast the spacing of a split grows away from a side's ends (slope)
+GROWTH = 0.7  # how fast the spacing of a split grows away from a side's ends (slope)
 SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
 SHORTEST_NEW = 0.1  # the same at a new vertex
 LONG_SIDE = 0.25  # a side shorter than this part of its polygon's longest is not split
@@ -254,6 +259,16 @@ def triangulate_pieces(work, p):
         rk = r[pn[r] == k]
         ids = pv[rk, :k]
         T = no_flat_triangulations(work.X(ids.reshape(-1)).reshape(len(rk), k, 3))  # (m, k - 2, 3)
+        if k >= CENTRE_MIN:
+            P = work.X(ids.reshape(-1)).reshape(len(rk), k, 3)
+            Tp = P[np.arange(len(rk))[:, None, None], T]  # (m, k - 2, 3, 3)
+            angle = corner_angles(np.ascontiguousarray(Tp.transpose(3, 2, 1, 0)).reshape(3, 3, -1))
+            floor = np.minimum(angle.min(axis=1).reshape(-1, len(rk)).min(axis=0), FLOOR)
+            done, *made = centre_fans(work, p[rk], k, floor)
+            tris.append(tuple(made))
+            rk, ids, T = rk[~done], ids[~done], T[~done]
+            if not len(rk):
+                continue
         tris.append(
             (
                 np.take_along_axis(ids, T.reshape(len(rk), -1), axis=1).reshape(-1, 3),
@@ -272,3 +287,7 @@ def triangulate_pieces(work, p):
     order = np.argsort(owner, kind="stable")
     tv, tcw, owner = tv[order], np.concatenate([t[1] for t in tris])[order], owner[order]
     work._append_tris(tv, work.psrc[owner], tcw, work.pinit[owner])
+
+
+CENTRE_MIN = 5  # pieces of this many corners or more are fanned from a centre (:mod:`.cutcentre`)
+FLOOR = np.radians(1.1)  # nor when its fan's smallest angle is below this and the triangulation's
