@@ -34,7 +34,9 @@ from .cutfix import insert_hanging, transition_faces
 from .cuttri import no_flat_triangulations
 from .faces import corner_angles
 
-GROWTH = 0.7  # how fast the spacing of a split grows away from a side's ends (slope)
+GROWTH = 1.7  # how fast the spacing of a split grows away from a side's ends (slope)
+GROWTH_FAR = 0.7  # the same on a side longer than REACH times the rows' half span (a coarse mesh)
+REACH = 0.3  # a side, or a piece's longest side, longer than this times that half span is long
 SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
 SHORTEST_NEW = 0.1  # the same at a new vertex
 LONG_SIDE = 0.25  # a side shorter than this part of its polygon's longest is not split
@@ -47,6 +49,9 @@ def cut_to_rows(work, fields, b, max_new):
     does not constrain, after the line's rows) ends at the rows: the pieces beyond them
     (:func:`beyond_rows`) are held out and then take in the crossings made on their sides."""
     work._batch, field = b, fields[b]
+    if field.constrain and len(field.levels) > 1:  # the half span of the narrowest rows so far
+        half = 0.5 * (float(field.levels[-1]) - float(field.levels[0]))
+        work.grade_scale = min(getattr(work, "grade_scale", np.inf), half)
     rows = fields[b - 1] if b and fields[b - 1].constrain and not field.constrain else None
     held, start = (beyond_rows(work, rows) if rows is not None else None), len(work.pos)
     if held is not None:
@@ -139,15 +144,15 @@ def rim_into_pieces(work):
         work.ring = ring
     insert_hanging(work, np.flatnonzero(work.palive))
     start = len(work.pos)
-    if split_long_sides(work):
-        take_in_crossings(
-            work, np.flatnonzero(work.palive), start
-        )  # its points hang on the faces beyond too (a second ring)
-        more = transition_faces(work)
+    holders = split_long_sides(work)
+    if len(holders):  # (only the polygons holding the split sides take their points in)
+        take_in_crossings(work, holders, start)
+        more = transition_faces(work)  # the points hang on the faces beyond too (a second ring)
         if len(more):
+            first = len(work.pn)
             work.activate(more)
             work.ring = arrays.merge_sorted(work.ring, more)
-        insert_hanging(work, np.flatnonzero(work.palive))
+            insert_hanging(work, first + np.flatnonzero(work.palive[first:]))
     triangulate_pieces(work, np.flatnonzero(work.palive))
 
 
@@ -155,83 +160,102 @@ def split_long_sides(work):
     """New vertices on the sides of working polygons that lie on base edges, where a side is long for
     the spacing at its ends (``s``: the other side at each end in the polygon, the smaller over the
     polygons holding the side): ``n`` pieces of equal length in the metric ``dx / h(x)``, ``h`` the size
-    field along it, ``n`` its length in that metric, rounded. Returns how many were made."""
+    field along it, ``n`` its length in that metric, rounded. Returns the alive polygons holding the
+    split sides (sorted ids; none when nothing was split)."""
     p = np.flatnonzero(work.palive)
     pn, pv, pcw, src = work.pn[p], work.pv[p], work.pcw[p], work.psrc[p]
-    rows = np.arange(len(p))[:, None]
     width = pv.shape[1]
     valid = np.arange(width)[None, :] < pn[:, None]
     nxt = cutpoly._next(pn, width)
-    prv = np.where(np.arange(width)[None, :] > 0, np.arange(width)[None, :] - 1, (pn - 1)[:, None])
-    X = work.X(np.where(valid, pv, 0).reshape(-1)).reshape(len(p), width, 3)
-    side = np.linalg.norm(X[rows, nxt] - X, axis=2)  # from slot i to the next
-    s_a = side[rows, prv]  # the side before slot i (ending at its first end)
-    s_b = side[rows, nxt]  # the side after the next slot
-    a, b = pv, pv[rows, nxt]
-    e0, e1 = X[rows, prv] - X, X[rows, nxt] - X
-    cos = np.einsum("pkc,pkc->pk", e0, e1) / np.maximum(
-        np.linalg.norm(e0, axis=2) * np.linalg.norm(e1, axis=2), 1e-300
-    )
-    corner = np.arccos(np.clip(cos, -1.0, 1.0))  # the polygon's angle at each slot
-    sharp = np.minimum(corner, corner[rows, nxt])  # the smaller at the two ends of side i
+    q, i = np.nonzero(valid)  # every slot, and the side from it to the next
+    at = q * width + i
+    step = np.zeros((2, len(p) * width), np.int64)  # per slot: the one after it, the one before it
+    step[0, at] = q * width + nxt[q, i]
+    step[1, at] = q * width + np.where(i > 0, i - 1, pn[q] - 1)
+    Xf = np.zeros((len(p) * width, 3))
+    Xf[at] = work.X(pv[q, i])
+    e1 = Xf[step[0, at]] - Xf[at]
+    side = np.zeros(len(Xf))
+    side[at] = np.sqrt(e1[:, 0] * e1[:, 0] + e1[:, 1] * e1[:, 1] + e1[:, 2] * e1[:, 2])
     # on a side of the initial triangles (a base edge or a quad's diagonal): two face corners hold it
-    on = ((pcw[valid] != 0) | (pcw[rows, nxt][valid] != 0)).sum(axis=1) <= 2
-    q, i = np.nonzero(valid)
-    q, i = q[on], i[on]
-    lo, hi = np.minimum(a[q, i], b[q, i]), np.maximum(a[q, i], b[q, i])
-    flip = a[q, i] > b[q, i]
-    sl = np.where(flip, s_b[q, i], s_a[q, i])  # the spacing at lo, at hi
-    sh = np.where(flip, s_a[q, i], s_b[q, i])
-    L = side[q, i]
-    d = np.where(valid[:, :, None], X - X[:, :1], 0.0)
-    area = 0.5 * np.linalg.norm(np.cross(d[:, :-1], d[:, 1:]).sum(axis=1), axis=1)
-    # of its polygon's longest side, and the polygon's height over it in units of its length
-    share = np.minimum(L / np.where(valid, side, 0.0).max(axis=1)[q], 2.0 * area[q] / L**2 / WIDE)
-    share = np.where(sharp[q, i] >= END_ANGLE, share, 0.0)  # (points beside a sharp corner: slivers)
+    bits = ((pcw.reshape(-1, 4)[at] != 0) * np.array([1, 2, 4, 8])).sum(axis=1)
+    place = np.zeros(len(Xf), np.int64)
+    place[at] = np.arange(len(at))
+    both = bits | bits[place[step[0, at]]]
+    on = ((both & 1) + ((both >> 1) & 1) + ((both >> 2) & 1) + (both >> 3)) <= 2
+    at, q = at[on], q[on]
+    after, before = step[0, at], step[1, at]
+    a, b = pv.reshape(-1)[at], pv.reshape(-1)[after]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    flip = a > b
+    s_a, s_b = side[before], side[after]  # the sides before it and after it
+    sl, sh = np.where(flip, s_b, s_a), np.where(flip, s_a, s_b)  # the spacing at lo, at hi
+    L = side[at]
     order = np.lexsort((hi, lo))
-    lo, hi, sl, sh, L, q, i, flip, share = (x[order] for x in (lo, hi, sl, sh, L, q, i, flip, share))
+    lo, hi, sl, sh, L, q, flip, at, after = (x[order] for x in (lo, hi, sl, sh, L, q, flip, at, after))
     first = np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])]
-    s_lo = np.minimum.reduceat(sl, np.flatnonzero(first))
-    s_hi = np.minimum.reduceat(sh, np.flatnonzero(first))
     g = np.flatnonzero(first)
+    s_lo, s_hi = np.minimum.reduceat(sl, g), np.minimum.reduceat(sh, g)
     # a point close to a base corner makes a sliver with the corners beyond: not closer than SHORTEST
     s_lo = np.maximum(s_lo, np.where(lo[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
     s_hi = np.maximum(s_hi, np.where(hi[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
-    # only the long sides of their polygons (short ones between close crossings stay whole)
-    s_lo = np.where(np.minimum.reduceat(share, g) >= LONG_SIDE, s_lo, np.inf)
     work._mark_on_line(np.zeros(0, np.int64))  # (a side between two rows, inside a band: not split)
-    s_lo = np.where(work.on_line[lo[g]] & work.on_line[hi[g]], np.inf, s_lo)
-    count, uu = _graded_splits(L[g], s_lo, s_hi)
+    # (and none shorter than 1.4 of the spacing at its ends: no point, :func:`_graded_splits`)
+    keep = ~(work.on_line[lo[g]] & work.on_line[hi[g]]) & (1.4 * np.minimum(s_lo, s_hi) <= L[g])
+    grp = np.cumsum(first) - 1
+    m = np.flatnonzero(keep[grp])
+    share = np.full(len(lo), np.inf)
+    share[m] = _share(Xf, side, step, valid, q[m], at[m], after[m], L[m], width)
+    # only the long sides of their polygons (short ones between close crossings stay whole)
+    s_lo = np.where(keep & (np.minimum.reduceat(share, g) >= LONG_SIDE), s_lo, np.inf)
+    far = L[g] > REACH * getattr(work, "grade_scale", np.inf)
+    count, uu = _graded_splits(L[g], s_lo, s_hi, np.where(far, GROWTH_FAR, GROWTH))
     if not count.sum():
-        return 0
+        return p[:0]
+    holders = arrays.sorted_unique(p[q[(count > 0)[np.cumsum(first) - 1]]])
     r = np.repeat(g, count)
-    cw_a, cw_b = pcw[q[r], i[r]], pcw[q[r], nxt[q[r], i[r]]]
+    cw_a, cw_b = pcw.reshape(-1, 4)[at[r]], pcw.reshape(-1, 4)[after[r]]
     cwlo, cwhi = np.where(flip[r][:, None], cw_b, cw_a), np.where(flip[r][:, None], cw_a, cw_b)
     work._slide = 0.0
-    base = work.n + len(work.pos)
+    # (no side with both ends on lines is split: the new points lie on no line)
     work._add_vertices(np.arange(len(r)), lo[r], hi[r], uu, src[q[r]], cwlo, cwhi)
-    labels = work.labels
-    for k, (x, y) in enumerate(zip(lo[r].tolist(), hi[r].tolist())):
-        if x in labels and y in labels:
-            lab = tuple(z for z in labels[x] if z in labels[y])
-            if lab:
-                labels[base + k] = lab
-    return len(r)
+    return holders
 
 
-def _graded_splits(L, s0, s1):
+def _share(Xf, side, step, valid, q, at, after, L, width):
+    """(k,) the sides ``at`` -> ``after`` (flat slots of polygons ``q``, lengths ``L``) as parts of their
+    polygons: of the longest side, and the polygon's height over it in units of its length over
+    :data:`WIDE` (the smaller); 0 beside a corner sharper than :data:`END_ANGLE` (slivers)."""
+    host, hq = np.unique(q, return_inverse=True)
+    Xh = Xf.reshape(-1, width, 3)[host]
+    d = np.where(valid[host][:, :, None], Xh - Xh[:, :1], 0.0)
+    area = 0.5 * np.linalg.norm(np.cross(d[:, :-1], d[:, 1:]).sum(axis=1), axis=1)[hq]
+    share = np.minimum(L / side.reshape(-1, width).max(axis=1)[q], 2.0 * area / L**2 / WIDE)
+    corner = []
+    for s in (at, after):  # the polygon's angle there
+        e0, e1 = Xf[step[1, s]] - Xf[s], Xf[step[0, s]] - Xf[s]
+        n0 = np.sqrt(e0[:, 0] * e0[:, 0] + e0[:, 1] * e0[:, 1] + e0[:, 2] * e0[:, 2])
+        cos = (e0[:, 0] * e1[:, 0] + e0[:, 1] * e1[:, 1] + e0[:, 2] * e1[:, 2]) / np.maximum(
+            n0 * side[s], 1e-300
+        )
+        corner.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return np.where(np.minimum(*corner) >= END_ANGLE, share, 0.0)
+
+
+def _graded_splits(L, s0, s1, G):
     """Points splitting segments of lengths ``L`` (g,) whose ends ask for spacings ``s0``, ``s1`` (g,;
     ``s0`` infinite: not split): equal steps of ``F(x) = integral dx / h``, ``h = min(s0 + G x,
     s1 + G (L - x))`` (``G`` = :data:`GROWTH`; trapezoids on 64 steps), as many as ``F(L)`` rounded.
     Returns ``(count (g,), fractions (count.sum(),) in (0, 1), segment by segment, increasing)``."""
-    g = np.flatnonzero(np.isfinite(s0))
+    # (h >= min(s0, s1): fewer than 1.5 steps, no point, where L / min(s0, s1) < 1.4)
+    g = np.flatnonzero(np.isfinite(s0) & (1.4 * np.minimum(s0, s1) <= L))
     count = np.zeros(len(L), np.int64)
     if not len(g):
         return count, np.zeros(0)
-    L, s0, s1 = L[g, None], s0[g, None], s1[g, None]
+    L, s0, s1, G = L[g, None], s0[g, None], s1[g, None], G[g, None]
     x = np.arange(65.0)[None, :] * (L / 64.0)
     x[:, -1] = L[:, 0]
-    h = np.minimum(s0 + GROWTH * x, s1 + GROWTH * (L - x))
+    h = np.minimum(s0 + G * x, s1 + G * (L - x))
     F = np.zeros((len(g), 65))
     np.cumsum(0.5 * (1.0 / h[:, 1:] + 1.0 / h[:, :-1]) * np.diff(x, axis=1), axis=1, out=F[:, 1:])
     n = np.floor(F[:, -1] + 0.5).astype(np.int64)
@@ -260,15 +284,13 @@ def triangulate_pieces(work, p):
         ids = pv[rk, :k]
         T = no_flat_triangulations(work.X(ids.reshape(-1)).reshape(len(rk), k, 3))  # (m, k - 2, 3)
         if k >= CENTRE_MIN:
-            P = work.X(ids.reshape(-1)).reshape(len(rk), k, 3)
-            Tp = P[np.arange(len(rk))[:, None, None], T]  # (m, k - 2, 3, 3)
-            angle = corner_angles(np.ascontiguousarray(Tp.transpose(3, 2, 1, 0)).reshape(3, 3, -1))
-            floor = np.minimum(angle.min(axis=1).reshape(-1, len(rk)).min(axis=0), FLOOR)
-            done, *made = centre_fans(work, p[rk], k, floor)
-            tris.append(tuple(made))
-            rk, ids, T = rk[~done], ids[~done], T[~done]
-            if not len(rk):
-                continue
+            cand = np.flatnonzero(_wide(work, ids))
+            if len(cand):
+                left = np.ones(len(rk), bool)
+                left[cand[_centred(work, p[rk[cand]], ids[cand], T[cand], tris)]] = False
+                rk, ids, T = rk[left], ids[left], T[left]
+                if not len(rk):
+                    continue
         tris.append(
             (
                 np.take_along_axis(ids, T.reshape(len(rk), -1), axis=1).reshape(-1, 3),
@@ -289,5 +311,32 @@ def triangulate_pieces(work, p):
     work._append_tris(tv, work.psrc[owner], tcw, work.pinit[owner])
 
 
+WIDE_PIECE = 0.5  # nor pieces narrower than this (twice the area over the longest side squared)
 CENTRE_MIN = 5  # pieces of this many corners or more are fanned from a centre (:mod:`.cutcentre`)
 FLOOR = np.radians(1.1)  # nor when its fan's smallest angle is below this and the triangulation's
+
+
+def _centred(work, pieces, ids, T, tris):
+    """Fan the pieces ``pieces`` (corners ``ids`` (m, k), triangulation ``T`` (m, k - 2, 3)) from
+    centre points where that keeps the smallest angle (:func:`.cutcentre.centre_fans`, the floor
+    the smaller of their triangulation's and :data:`FLOOR`); appends the triangles to ``tris``,
+    returns which were fanned (m,) bool."""
+    m, k = ids.shape
+    P = work.X(ids.reshape(-1)).reshape(m, k, 3)
+    Tp = P[np.arange(m)[:, None, None], T]  # (m, k - 2, 3, 3)
+    angle = corner_angles(np.ascontiguousarray(Tp.transpose(3, 2, 1, 0)).reshape(3, 3, -1))
+    floor = np.minimum(angle.min(axis=1).reshape(-1, m).min(axis=0), FLOOR)
+    done, *made = centre_fans(work, pieces, k, floor)
+    tris.append(tuple(made))
+    return done
+
+
+def _wide(work, ids):
+    """(m,) bool: which pieces ``ids`` (m, k) are wide (:data:`WIDE_PIECE`; a slab between two close rows
+    is not) and long (a side over :data:`REACH` times the rows' half span: a coarse mesh's piece)."""
+    m, k = ids.shape
+    P = work.X(ids.reshape(-1)).reshape(m, k, 3)
+    d = P[:, 1:] - P[:, :1]
+    area = 0.5 * np.linalg.norm(np.cross(d[:, :-1], d[:, 1:]).sum(axis=1), axis=1)
+    side = np.linalg.norm(np.roll(P, -1, axis=1) - P, axis=2).max(axis=1)
+    return (2.0 * area / side**2 >= WIDE_PIECE) & (side > REACH * getattr(work, "grade_scale", np.inf))
