@@ -38,7 +38,7 @@ def no_flat_triangulations(P):
         q = np.minimum(np.minimum(quality[:, at_r[span]], best[:, i, mid]), best[:, mid, j])
         q = np.where((on[:, i] & on[:, j] & on[:, mid]) != 0, -1.0, q)
         arg = np.argmax(q, axis=2)  # (the first of the largest)
-        top = np.take_along_axis(q, arg[:, :, None], axis=2)[:, :, 0]
+        top = q.max(axis=2)
         best[:, i[:, 0], j[:, 0]] = top
         choice[:, i[:, 0], j[:, 0]] = np.where(top > -1.0, arg + i.T + 1, -1)
     return _collect(choice, m, k)
@@ -69,15 +69,18 @@ def _run_bits(P):
     """(m, k) int64: per corner, the bits of the straight runs of sides it lies on (the run of the side
     from it and of the side into it)."""
     k = P.shape[1]
-    d = np.roll(P, -1, axis=1) - P  # side c: from corner c to corner c + 1
-    before = np.roll(d, 1, axis=1)
-    c = cross_columns(before.transpose(2, 0, 1), d.transpose(2, 0, 1))
+    nxt, prv = (np.arange(k) + 1) % k, (np.arange(k) - 1) % k
+    X = [P[:, :, j] for j in range(3)]  # side c: from corner c to corner c + 1; the one before it
+    d = [x[:, nxt] - x for x in X]
+    before = [v[:, prv] for v in d]
+    c = cross_columns(before, d)
     turn = np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
-    bend = turn > 1e-9 * np.linalg.norm(before, axis=2) * np.linalg.norm(d, axis=2)
-    side = np.cumsum(bend, axis=1)
+    lb = np.sqrt(before[0] * before[0] + before[1] * before[1] + before[2] * before[2])
+    ld = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    side = np.cumsum(turn > 1e-9 * lb * ld, axis=1)
     side = np.where(side == 0, side[:, -1:], side)
     bit = np.left_shift(np.int64(1), side.astype(np.int64))
-    return bit | bit[:, (np.arange(k) - 1) % k]
+    return bit | bit[:, prv]
 
 
 @functools.lru_cache(maxsize=64)
