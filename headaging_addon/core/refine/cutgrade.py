@@ -163,6 +163,11 @@ def split_long_sides(work):
     field along it, ``n`` its length in that metric, rounded. Returns the alive polygons holding the
     split sides (sorted ids; none when nothing was split)."""
     p = np.flatnonzero(work.palive)
+    work._mark_on_line(np.zeros(0, np.int64))  # (a side between two rows, inside a band: not split)
+    # (so neither is a side of a polygon with every corner on lines, between two rows)
+    pn, pv = work.pn[p], work.pv[p]
+    off = (np.arange(pv.shape[1])[None, :] < pn[:, None]) & ~work.on_line[np.maximum(pv, 0)]
+    p = p[off.any(axis=1)]
     pn, pv, pcw, src = work.pn[p], work.pv[p], work.pcw[p], work.psrc[p]
     width = pv.shape[1]
     valid = np.arange(width)[None, :] < pn[:, None]
@@ -199,7 +204,6 @@ def split_long_sides(work):
     # a point close to a base corner makes a sliver with the corners beyond: not closer than SHORTEST
     s_lo = np.maximum(s_lo, np.where(lo[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
     s_hi = np.maximum(s_hi, np.where(hi[g] < work.n, SHORTEST, SHORTEST_NEW) * L[g])
-    work._mark_on_line(np.zeros(0, np.int64))  # (a side between two rows, inside a band: not split)
     # (and none shorter than 1.4 of the spacing at its ends: no point, :func:`_graded_splits`)
     keep = ~(work.on_line[lo[g]] & work.on_line[hi[g]]) & (1.4 * np.minimum(s_lo, s_hi) <= L[g])
     grp = np.cumsum(first) - 1
@@ -279,25 +283,30 @@ def triangulate_pieces(work, p):
     has_new = ((pv >= work.n) & valid).any(axis=1) & (pn >= 4)
     tris = []  # (ids (t, 3), corner weights (t, 3, 4), piece (t,))
     r = np.flatnonzero(has_new)
-    for k in np.unique(pn[r]).tolist():
-        rk = r[pn[r] == k]
-        ids = pv[rk, :k]
-        T = no_flat_triangulations(work.X(ids.reshape(-1)).reshape(len(rk), k, 3))  # (m, k - 2, 3)
-        if k >= CENTRE_MIN:
-            cand = np.flatnonzero(_wide(work, ids))
-            if len(cand):
-                left = np.ones(len(rk), bool)
-                left[cand[_centred(work, p[rk[cand]], ids[cand], T[cand], tris)]] = False
-                rk, ids, T = rk[left], ids[left], T[left]
-                if not len(rk):
-                    continue
-        tris.append(
-            (
-                np.take_along_axis(ids, T.reshape(len(rk), -1), axis=1).reshape(-1, 3),
-                work.pcw[p[rk][:, None], T.reshape(len(rk), -1)].reshape(-1, 3, 4),
-                np.repeat(p[rk], k - 2),
+    bucket = np.searchsorted(BUCKETS, pn[r])  # (one dynamic programme for all pieces of a bucket)
+    for b in np.unique(bucket).tolist():
+        rw, w = r[bucket == b], BUCKETS[b]
+        if not len(rw):
+            continue
+        kw = pn[rw]
+        ids = pv[rw, : int(kw.max())]
+        P = work.X(np.where(ids >= 0, ids, ids[:, :1]).reshape(-1)).reshape(len(rw), ids.shape[1], 3)
+        T = no_flat_triangulations(P, kw)  # (m, w - 2, 3), -1 past each piece's kw - 2
+        left = np.ones(len(rw), bool)
+        cand = np.flatnonzero(_wide(work, P) & (kw >= CENTRE_MIN)) if w >= CENTRE_MIN else rw[:0]
+        for k in np.unique(kw[cand]).tolist():
+            c = cand[kw[cand] == k]
+            left[c[_centred(work, p[rw[c]], ids[c, :k], T[c, : k - 2], tris)]] = False
+        for k in np.unique(kw[left]).tolist():
+            rk = np.flatnonzero(left & (kw == k))
+            Tk = T[rk, : k - 2].reshape(len(rk), -1)
+            tris.append(
+                (
+                    np.take_along_axis(ids[rk, :k], Tk, axis=1).reshape(-1, 3),
+                    work.pcw[p[rw[rk]][:, None], Tk].reshape(-1, 3, 4),
+                    np.repeat(p[rw[rk]], k - 2),
+                )
             )
-        )
     f = np.flatnonzero(~has_new)
     if len(f):
         tv, tcw, owner = cutpoly.best_fans(work.X, work.pv[p[f]], work.pn[p[f]], work.pcw[p[f]])
@@ -311,6 +320,7 @@ def triangulate_pieces(work, p):
     work._append_tris(tv, work.psrc[owner], tcw, work.pinit[owner])
 
 
+BUCKETS = (4, 6, 8, 12, 16, 24, 48)  # the pieces' corner counts triangulated together (at most cutpoly.K)
 WIDE_PIECE = 0.5  # nor pieces narrower than this (twice the area over the longest side squared)
 CENTRE_MIN = 5  # pieces of this many corners or more are fanned from a centre (:mod:`.cutcentre`)
 FLOOR = np.radians(1.1)  # nor when its fan's smallest angle is below this and the triangulation's
@@ -331,11 +341,9 @@ def _centred(work, pieces, ids, T, tris):
     return done
 
 
-def _wide(work, ids):
-    """(m,) bool: which pieces ``ids`` (m, k) are wide (:data:`WIDE_PIECE`; a slab between two close rows
+def _wide(work, P):
+    """(m,) bool: which pieces ``P`` (m, w, 3; corner 0 again past their corners) are wide (:data:`WIDE_PIECE`; a slab between two close rows
     is not) and long (a side over :data:`REACH` times the rows' half span: a coarse mesh's piece)."""
-    m, k = ids.shape
-    P = work.X(ids.reshape(-1)).reshape(m, k, 3)
     d = P[:, 1:] - P[:, :1]
     area = 0.5 * np.linalg.norm(np.cross(d[:, :-1], d[:, 1:]).sum(axis=1), axis=1)
     side = np.linalg.norm(np.roll(P, -1, axis=1) - P, axis=2).max(axis=1)

@@ -19,36 +19,41 @@ from ..mesh import cross_columns
 from .faces import corner_angles
 
 
-def no_flat_triangulations(P):
-    """(m, k - 2, 3) corner places of the triangulations of the convex polygons ``P`` (m, k, 3): the
-    largest smallest angle, no triangle with its corners on one straight run of sides; each
-    polygon's triangles sorted (as :func:`.cutfix._triangulate` returns them)."""
-    m, k = P.shape[0], P.shape[1]
-    if k == 3:
+def no_flat_triangulations(P, pn):
+    """Corner places of the triangulations of the convex polygons ``P`` (m, w, 3) of ``pn`` (m,) corners
+    each (w >= pn; the places past a polygon's corners hold its corner 0): the largest smallest angle,
+    no triangle with its corners on one straight run of sides; (m, w - 2, 3), each polygon's
+    ``pn - 2`` triangles first and sorted (as :func:`.cutfix._triangulate` returns them), -1 after."""
+    m, w = P.shape[0], P.shape[1]
+    if w == 3:
         return np.broadcast_to(np.arange(3), (m, 1, 3)).copy()
-    on = _run_bits(P)
-    tri, at_r, at_m = _chords(k)
+    on = _run_bits(P, pn)
+    tri, at_r, at_m = _chords(w)
     Pt = np.ascontiguousarray(P[:, tri.reshape(-1)].reshape(m, -1, 3, 3).transpose(3, 2, 1, 0))
     quality = corner_angles(Pt.reshape(3, 3, -1)).min(axis=1).reshape(len(tri), m).T  # (m, t)
-    best = np.full((m, k, k), np.inf)  # best[:, i, j]: of the chord (i, j); (a side: no limit)
-    choice = np.full((m, k, k), -1, np.int64)
-    for span in range(2, k):
-        i = np.arange(k - span)[:, None]
-        j, mid = i + span, at_m[span]  # (c, 1), (c, span - 1)
-        q = np.minimum(np.minimum(quality[:, at_r[span]], best[:, i, mid]), best[:, mid, j])
+    best = np.full((m, w, w), np.inf)  # best[:, i, j]: of the chord (i, j); (a side: no limit)
+    choice = np.full((m, w, w), -1, np.int64)
+    top_span = int(pn.max())  # (chords no polygon has are not looked at)
+    for span in range(2, top_span):
+        i = np.arange(top_span - span)[:, None]
+        j, mid = i + span, at_m[span][: top_span - span]  # (c, 1), (c, span - 1)
+        q = np.minimum(
+            np.minimum(quality[:, at_r[span][: top_span - span]], best[:, i, mid]), best[:, mid, j]
+        )
         q = np.where((on[:, i] & on[:, j] & on[:, mid]) != 0, -1.0, q)
         arg = np.argmax(q, axis=2)  # (the first of the largest)
         top = q.max(axis=2)
         best[:, i[:, 0], j[:, 0]] = top
         choice[:, i[:, 0], j[:, 0]] = np.where(top > -1.0, arg + i.T + 1, -1)
-    return _collect(choice, m, k)
+    return _collect(choice, pn, w)
 
 
-def _collect(choice, m, k):
+def _collect(choice, pn, w):
     """The triangles ``(i, choice[i, j], j)`` of every polygon's triangulation from the chord
-    ``(0, k - 1)`` down: (m, k - 2, 3), each polygon's sorted."""
+    ``(0, pn - 1)`` down: (m, w - 2, 3), each polygon's sorted, -1 after its ``pn - 2``."""
+    m = len(pn)
     out = []
-    p, i, j = np.arange(m), np.zeros(m, np.int64), np.full(m, k - 1)
+    p, i, j = np.arange(m), np.zeros(m, np.int64), pn - 1
     while len(p):
         mid = choice[p, i, j]
         if (mid < 0).any():
@@ -62,25 +67,32 @@ def _collect(choice, m, k):
         )
     T = np.concatenate(out)
     T = T[np.lexsort((T[:, 3], T[:, 2], T[:, 1], T[:, 0]))]
-    return T[:, 1:].reshape(m, k - 2, 3)
+    slot = np.arange(len(T)) - np.repeat(np.cumsum(pn - 2) - (pn - 2), pn - 2)
+    res = np.full((m, w - 2, 3), -1, np.int64)
+    res[T[:, 0], slot] = T[:, 1:]
+    return res
 
 
-def _run_bits(P):
-    """(m, k) int64: per corner, the bits of the straight runs of sides it lies on (the run of the side
-    from it and of the side into it)."""
-    k = P.shape[1]
-    nxt, prv = (np.arange(k) + 1) % k, (np.arange(k) - 1) % k
+def _run_bits(P, pn):
+    """(m, w) int64: per corner of the polygons ``P`` (``pn`` corners each), the bits of the straight
+    runs of sides it lies on (the run of the side from it and of the side into it)."""
+    w = P.shape[1]
+    c_ = np.arange(w)[None, :]
+    nxt = np.where(c_ + 1 < pn[:, None], c_ + 1, 0)
+    prv = np.where(c_ > 0, c_ - 1, (pn - 1)[:, None])
+    rows = np.arange(len(P))[:, None]
     X = [P[:, :, j] for j in range(3)]  # side c: from corner c to corner c + 1; the one before it
-    d = [x[:, nxt] - x for x in X]
-    before = [v[:, prv] for v in d]
+    d = [x[rows, nxt] - x for x in X]
+    before = [v[rows, prv] for v in d]
     c = cross_columns(before, d)
     turn = np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
     lb = np.sqrt(before[0] * before[0] + before[1] * before[1] + before[2] * before[2])
     ld = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    side = np.cumsum(turn > 1e-9 * lb * ld, axis=1)
+    bend = (turn > 1e-9 * lb * ld) & (c_ < pn[:, None])
+    side = np.cumsum(bend, axis=1)
     side = np.where(side == 0, side[:, -1:], side)
     bit = np.left_shift(np.int64(1), side.astype(np.int64))
-    return bit | bit[:, prv]
+    return bit | bit[rows, prv]
 
 
 @functools.lru_cache(maxsize=64)
