@@ -52,22 +52,26 @@ def add_inside(work, src, X, cw):
     return np.arange(first, first + m)
 
 
-def centre_fans(work, pieces, k, floor):
-    """Fan the polygons ``pieces`` (``k`` corners each) from new vertices at their area centroids; a
-    spoke to a base corner longer than :data:`SPOKE` times the piece's median spoke is split at its
+def centre_fans(work, pieces, pn, floor):
+    """Fan the polygons ``pieces`` (``pn`` (m,) corners each) from new vertices at their area centroids;
+    a spoke to a base corner longer than :data:`SPOKE` times the piece's median spoke is split at its
     middle by another. A piece whose fan's smallest angle would be below ``floor`` (m,) radians is
     left alone. Returns ``(done (m,) bool, ids (t, 3), corner weights (t, 3, 4), piece (t,))``."""
-    m = len(pieces)
+    m, k = len(pieces), int(pn.max())
+    valid = np.arange(k)[None, :] < pn[:, None]
     ids, cw = work.pv[pieces, :k], work.pcw[pieces, :k]
-    P = work.X(ids.reshape(-1)).reshape(m, k, 3)
+    P = work.X(np.where(valid, ids, ids[:, :1]).reshape(-1)).reshape(m, k, 3)  # (corner 0 past pn)
     w = centroid_coefficients(P, k)
     C = np.einsum("mk,mkc->mc", w, P)
     spoke = np.linalg.norm(P - C[:, None], axis=2)
-    split = (spoke > SPOKE * np.median(spoke, axis=1, keepdims=True)) & (ids < work.n)
+    srt = np.sort(np.where(valid, spoke, np.inf), axis=1)
+    rows = np.arange(m)
+    median = 0.5 * (srt[rows, (pn - 1) // 2] + srt[rows, pn // 2])
+    split = (spoke > SPOKE * median[:, None]) & (ids < work.n) & valid
     # local places: the corners 0 .. k - 1, the centre k, the middle of spoke j at k + 1 + j
     loc = np.concatenate([P, C[:, None], 0.5 * (C[:, None] + P)], axis=1)
-    tri, keep = _wedges(k, split)
-    T = loc[np.arange(m)[:, None, None], tri]  # (m, t, 3, 3)
+    tri, keep = _wedges(k, split, pn)
+    T = loc[rows[:, None, None], tri]  # (m, t, 3, 3)
     angle = corner_angles(np.ascontiguousarray(T.transpose(3, 2, 1, 0)).reshape(3, 3, -1))
     angle = np.where(keep, angle.min(axis=1).reshape(-1, m).T, np.inf).min(axis=1)
     done = angle >= floor
@@ -86,13 +90,14 @@ def centre_fans(work, pieces, k, floor):
     return done, gid[r, tri][keep], gcw[r, tri][keep], np.broadcast_to(pieces[:, None], keep.shape)[keep]
 
 
-def _wedges(k, split):
+def _wedges(k, split, pn):
     """Local triangles (m, 3 k, 3) and which exist (m, 3 k) of the fans of :func:`centre_fans`: per
-    corner a, next b, the wedge C, [ma], a, b, [mb] (ma: the middle of spoke C-a where split)."""
+    corner a (of ``pn``), next b, the wedge C, [ma], a, b, [mb] (ma: the middle of spoke C-a where
+    split)."""
     m = len(split)
     a = np.broadcast_to(np.arange(k), (m, k))
-    b = np.broadcast_to((np.arange(k) + 1) % k, (m, k))
-    sa, sb = split, split[:, (np.arange(k) + 1) % k]
+    b = np.where(a + 1 < pn[:, None], a + 1, 0)
+    sa, sb = split, split[np.arange(m)[:, None], b]
     c = np.full((m, k), k)
     inner = np.where(sa, k + 1 + a, c)
     mb = k + 1 + b
@@ -102,5 +107,6 @@ def _wedges(k, split):
     t2 = np.stack([inner, a, mb], axis=2)
     t3 = np.stack([c, inner, np.where(sb, mb, b)], axis=2)
     tri = np.stack([t1, t2, t3], axis=2).reshape(m, 3 * k, 3)
-    keep = np.stack([np.ones((m, k), bool), sb, sa], axis=2).reshape(m, 3 * k)
+    valid = a < pn[:, None]
+    keep = np.stack([valid, sb & valid, sa & valid], axis=2).reshape(m, 3 * k)
     return tri, keep

@@ -284,29 +284,35 @@ def triangulate_pieces(work, p):
     tris = []  # (ids (t, 3), corner weights (t, 3, 4), piece (t,))
     r = np.flatnonzero(has_new)
     bucket = np.searchsorted(BUCKETS, pn[r])  # (one dynamic programme for all pieces of a bucket)
+    done, parts = [], []
     for b in np.unique(bucket).tolist():
-        rw, w = r[bucket == b], BUCKETS[b]
-        if not len(rw):
-            continue
+        rw = r[bucket == b]
         kw = pn[rw]
         ids = pv[rw, : int(kw.max())]
         P = work.X(np.where(ids >= 0, ids, ids[:, :1]).reshape(-1)).reshape(len(rw), ids.shape[1], 3)
         T = no_flat_triangulations(P, kw)  # (m, w - 2, 3), -1 past each piece's kw - 2
-        left = np.ones(len(rw), bool)
-        cand = np.flatnonzero(_wide(work, P) & (kw >= CENTRE_MIN)) if w >= CENTRE_MIN else rw[:0]
-        for k in np.unique(kw[cand]).tolist():
-            c = cand[kw[cand] == k]
-            left[c[_centred(work, p[rw[c]], ids[c, :k], T[c, : k - 2], tris)]] = False
-        for k in np.unique(kw[left]).tolist():
-            rk = np.flatnonzero(left & (kw == k))
-            Tk = T[rk, : k - 2].reshape(len(rk), -1)
-            tris.append(
-                (
-                    np.take_along_axis(ids[rk, :k], Tk, axis=1).reshape(-1, 3),
-                    work.pcw[p[rw[rk]][:, None], Tk].reshape(-1, 3, 4),
-                    np.repeat(p[rw[rk]], k - 2),
-                )
-            )
+        parts.append((rw, ids, T))
+        cand = np.flatnonzero(_wide(work, P) & (kw >= CENTRE_MIN)) if ids.shape[1] >= CENTRE_MIN else rw[:0]
+        done.append((cand, _floor(P[cand], T[cand]) if len(cand) else None))
+    pieces = np.concatenate([rw[c] for (rw, _, _), (c, _) in zip(parts, done)]) if parts else r[:0]
+    if len(pieces):  # the wide pieces fanned from centres where the fan keeps the smallest angle
+        fanned, *made = centre_fans(
+            work, p[pieces], pn[pieces], np.concatenate([f for c, f in done if len(c)])
+        )
+        tris.append(tuple(made))
+        fanned = np.sort(pieces[fanned])
+    else:
+        fanned = pieces
+    for rw, ids, T in parts:  # the others as the dynamic programme triangulated them
+        rest = ~arrays.in_sorted(rw, fanned)
+        if not rest.any():
+            continue
+        Tr, owner = T[rest], p[rw[rest]]
+        real = Tr[:, :, 0] >= 0
+        Tc = np.maximum(Tr, 0).reshape(len(Tr), -1)
+        tv = np.take_along_axis(ids[rest], Tc, axis=1).reshape(Tr.shape)[real]
+        tcw = work.pcw[owner[:, None], Tc].reshape(Tr.shape + (4,))[real]
+        tris.append((tv, tcw, np.broadcast_to(owner[:, None], real.shape)[real]))
     f = np.flatnonzero(~has_new)
     if len(f):
         tv, tcw, owner = cutpoly.best_fans(work.X, work.pv[p[f]], work.pn[p[f]], work.pcw[p[f]])
@@ -326,19 +332,14 @@ CENTRE_MIN = 5  # pieces of this many corners or more are fanned from a centre (
 FLOOR = np.radians(1.1)  # nor when its fan's smallest angle is below this and the triangulation's
 
 
-def _centred(work, pieces, ids, T, tris):
-    """Fan the pieces ``pieces`` (corners ``ids`` (m, k), triangulation ``T`` (m, k - 2, 3)) from
-    centre points where that keeps the smallest angle (:func:`.cutcentre.centre_fans`, the floor
-    the smaller of their triangulation's and :data:`FLOOR`); appends the triangles to ``tris``,
-    returns which were fanned (m,) bool."""
-    m, k = ids.shape
-    P = work.X(ids.reshape(-1)).reshape(m, k, 3)
-    Tp = P[np.arange(m)[:, None, None], T]  # (m, k - 2, 3, 3)
+def _floor(P, T):
+    """(m,) radians: the smaller of :data:`FLOOR` and the smallest angle of each triangulation ``T``
+    (m, w - 2, 3; -1 rows unused) of the pieces ``P`` (m, w, 3): below it a centre fan is refused."""
+    m = len(P)
+    Tp = P[np.arange(m)[:, None, None], np.maximum(T, 0)]  # (m, w - 2, 3, 3)
     angle = corner_angles(np.ascontiguousarray(Tp.transpose(3, 2, 1, 0)).reshape(3, 3, -1))
-    floor = np.minimum(angle.min(axis=1).reshape(-1, m).min(axis=0), FLOOR)
-    done, *made = centre_fans(work, pieces, k, floor)
-    tris.append(tuple(made))
-    return done
+    angle = np.where(T[:, :, 0] >= 0, angle.min(axis=1).reshape(-1, m).T, np.inf)
+    return np.minimum(angle.min(axis=1), FLOOR)
 
 
 def _wide(work, P):
