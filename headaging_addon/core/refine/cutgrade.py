@@ -35,8 +35,9 @@ from .cuttri import no_flat_triangulations
 from .faces import corner_angles
 
 GROWTH = 1.7  # how fast the spacing of a split grows away from a side's ends (slope)
-GROWTH_FAR = 0.7  # the same on a side longer than REACH times the rows' half span (a coarse mesh)
-REACH = 0.3  # a side, or a piece's longest side, longer than this times that half span is long
+GROWTH_FAR = 0.7  # the same on a side longer than REACH_GROW times the rows' half span (coarse)
+REACH_GROW = 0.3
+REACH = 2.0  # a piece with a side longer than this times that half span is long (a centre fan)
 SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
 SHORTEST_NEW = 0.1  # the same at a new vertex
 LONG_SIDE = 0.25  # a side shorter than this part of its polygon's longest is not split
@@ -212,7 +213,7 @@ def split_long_sides(work):
     share[m] = _share(Xf, side, step, valid, q[m], at[m], after[m], L[m], width)
     # only the long sides of their polygons (short ones between close crossings stay whole)
     s_lo = np.where(keep & (np.minimum.reduceat(share, g) >= LONG_SIDE), s_lo, np.inf)
-    far = L[g] > REACH * getattr(work, "grade_scale", np.inf)
+    far = L[g] > REACH_GROW * getattr(work, "grade_scale", np.inf)
     count, uu = _graded_splits(L[g], s_lo, s_hi, np.where(far, GROWTH_FAR, GROWTH))
     if not count.sum():
         return p[:0]
