@@ -72,9 +72,10 @@ def test_bisection_leans_little_at_its_new_edge_vertices(measured):
 
 
 def test_aligned_transition_leans_no_more_than_halfway_to_bisection(measured):
-    # measured: tilt p95 5.67 degrees, longest side p95 7.63 mm (629 vertices on edges) with the
-    # pieces beside the band fanned from centre points (core.refine.cutcentre); 6.1 and 12.2 before
-    # them, 8.4 and 14.2 before the graded transition (core.refine.cutgrade)
+    # measured: tilt p95 5.74 degrees, longest side p95 7.68 mm (602 vertices on edges) with the
+    # long pieces beside the band fanned from centre points (core.refine.cutcentre) and the slower
+    # graded splits on long sides; 6.1 and 12.2 before them, 8.4 and 14.2 before the graded
+    # transition (core.refine.cutgrade)
     tilt, reach = measured["aligned"]
     assert len(tilt) > 300
     assert np.percentile(tilt, 95) <= 6.0
