@@ -13,13 +13,16 @@ shows as streaks in smooth shading. Three steps shorten them:
   points (:func:`rim_into_pieces`);
 - a long side of a wide piece, lying on a side of the initial triangles, is split where the points
   at its ends are much closer than its length (:func:`split_long_sides`): pieces of equal length in
-  the metric ``dx / h(x)``, ``h(x) = min(s0 + GROWTH x, s1 + GROWTH (L - x))``.
+  the metric ``dx / h(x)``, ``h(x) = min(s0 + G x, s1 + G (L - x))`` (``G``: :data:`GROWTH`, or
+  the slower :data:`GROWTH_FAR` on a side longer than :data:`REACH_GROW` times the half span of the
+  narrowest rows, a mesh coarse for the band).
 
 Pieces with new corners are then triangulated with the largest smallest angle
-(:func:`.cuttri.no_flat_triangulations`, all pieces of one corner count at once); those of
-:data:`CENTRE_MIN` corners or more are fanned from a new vertex at their centroid instead
-(:func:`.cutcentre.centre_fans`) unless that fan's smallest angle is below the triangulation's and
-:data:`FLOOR`; the others are fanned (:func:`.cutpoly.best_fans`).
+(:func:`.cuttri.no_flat_triangulations`, the pieces of a few corner counts at once); the wide ones
+of :data:`CENTRE_MIN` corners or more with a side over :data:`REACH` half spans are fanned from a
+new vertex at their centroid instead (:func:`.cutcentre.centre_fans`) unless that fan's smallest
+angle is below the triangulation's and :data:`FLOOR`; the others are fanned
+(:func:`.cutpoly.best_fans`).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from .faces import corner_angles
 
 GROWTH = 1.7  # how fast the spacing of a split grows away from a side's ends (slope)
 GROWTH_FAR = 0.7  # the same on a side longer than REACH_GROW times the rows' half span (coarse)
-REACH_GROW = 0.3
+REACH_GROW = 0.3  # (in half spans of the narrowest rows: the rows' width on each side)
 REACH = 2.0  # a piece with a side longer than this times that half span is long (a centre fan)
 SHORTEST = 0.2  # of a side's length: the spacing a split asks for at a base corner, at least
 SHORTEST_NEW = 0.1  # the same at a new vertex
