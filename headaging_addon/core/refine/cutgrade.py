@@ -280,7 +280,8 @@ def _graded_splits(L, s0, s1, G):
 
 def triangulate_pieces(work, p):
     """Triangulate the working polygons ``p`` into working triangles: a piece of four corners or more
-    with new ones with the largest smallest angle (:func:`.cutpoly._no_flat_triangles`), the others
+    with new ones with the largest smallest angle (:func:`.cuttri.no_flat_triangulations`) or from a
+    centre (:func:`.cutcentre.centre_fans`), the others
     by :func:`.cutpoly.best_fans`."""
     pn, pv = work.pn[p], work.pv[p]
     valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
