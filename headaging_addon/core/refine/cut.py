@@ -410,6 +410,7 @@ def plan_cut_refinement(
     evaluated), whatever the placement, and ``snapped`` {field number: (ids, levels)}, the
     vertices a constraining field took onto a level they lay beside (step 2).
     """
+    from .cutgrade import cut_to_rows, rim_into_pieces
     from .plan import RefinementPlan, _check_mesh, empty_plan
     from .topology import topology_fingerprint
 
@@ -425,13 +426,12 @@ def plan_cut_refinement(
         *(() if topology is None else (topology.vc_indptr, topology.vc_corners, topology.vc_faces)),
     )
     work = CutWork(V, face_verts, face_starts, nbh)
-    for b, field in enumerate(fields):
-        work._batch = b
-        work.cut(field, max_new_verts)
+    for b in range(len(fields)):
+        cut_to_rows(work, fields, b, max_new_verts)
     if not len(work.pos):
         plan = empty_plan(V, face_verts, face_starts, topology=topology)
         return (plan, plan.vert_weights, work.snapped) if with_flat else plan
-    work.triangulate()
+    rim_into_pieces(work)  # (the polygons triangulated knowing all their points)
     repair_hanging(work)
     improve_angles(work)
     fp = topology.fingerprint if topology is not None else topology_fingerprint(face_verts, face_starts)
