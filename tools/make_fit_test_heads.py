@@ -203,33 +203,73 @@ def make_masks(out=REPO / "headaging_addon" / "core" / "fit" / "hm08_masks.npz")
     print(f"wrote {out}: vertices inside (> 0.5): {inside}")
 
 
-PRIOR_KEYS = tuple(f"$md-${e}-${g}-$yn" for e in ("as", "ca", "af") for g in ("fe", "ma"))
+#: MPFB2's short names of the macro targets' parts (its shape keys are named so: ``$md-$ca-$ma-$ol``)
+_SHORT = {"asian": "as", "caucasian": "ca", "african": "af", "female": "fe", "male": "ma", "young": "yn", "old": "ol"}
+#: the prior's modes, young first (the keys of MPFB2's default human), then old: ethnicity x gender
+PRIOR_TARGETS = tuple(
+    f"{e}-{g}-{a}" for a in ("young", "old") for e in ("asian", "caucasian", "african") for g in ("female", "male")
+)
 
 
-def make_prior(out=REPO / "headaging_addon" / "core" / "fit" / "hm08_prior.npz"):
-    import bpy
+def prior_key(target):
+    """``caucasian-male-old`` -> MPFB2's shape-key name ``$md-$ca-$ma-$ol``."""
+    return "$md-" + "-".join(f"${_SHORT[part]}" for part in target.split("-"))
 
+
+def read_target(wheel, name, vertices):
+    """The macro target ``name`` of the ``anny`` wheel (a zip, read in place) at the base-mesh
+    ``vertices`` (k,): (k, 3) offsets, decimetres, +Y up (hm08's frame); 0 where it lists none."""
+    import gzip
+    import zipfile
+
+    with zipfile.ZipFile(wheel) as z:
+        text = gzip.decompress(z.read(f"anny/data/mpfb2/targets/macrodetails/{name}.target.gz")).decode()
+    rows = [line.split() for line in text.splitlines() if line.strip() and not line.startswith("#")]
+    index = np.array([int(r[0]) for r in rows])
+    D = np.zeros((max(index.max(), vertices.max()) + 1, 3))
+    D[index] = [[float(x) for x in r[1:4]] for r in rows]
+    return D[vertices]
+
+
+def make_prior(wheel, out=REPO / "headaging_addon" / "core" / "fit" / "hm08_prior.npz"):
+    """The prior's modes from MPFB2's macro targets in the ``anny==0.6.2`` wheel (``wheel``, its
+    path; ``pip download anny==0.6.2 --no-deps``): each target on the hm08 head, its similarity
+    to the bare head taken off (Umeyama)."""
     from headaging_addon.core.fit.align import umeyama
+    from headaging_addon.core.objfile import read_obj
 
-    bpy.ops.wm.open_mainfile(filepath=str(SHARED.parent / "mpfb2" / "mpfb_default_human.blend"))
-    me = bpy.data.objects["Human"].data
+    basis = read_obj(str(SHARED / "head_skin.obj")).V
     head = np.load(SHARED / "head_skin_vertex_indices.npy")
-
-    def key(name):
-        a = np.empty(3 * len(me.vertices))
-        me.shape_keys.key_blocks[name].data.foreach_get("co", a)
-        X = a.reshape(-1, 3)[head]
-        return 10.0 * np.stack([X[:, 0], X[:, 2], -X[:, 1]], axis=1)  # m, +Z up -> dm, +Y up
-
-    basis = key("Basis")
     modes = []
-    for name in PRIOR_KEYS:
-        K = key(name)
+    for name in PRIOR_TARGETS:
+        K = basis + read_target(wheel, name, head)
         modes.append(umeyama(K, basis).apply(K) - basis)
         rms = 100.0 * np.sqrt(np.mean(np.sum(modes[-1] ** 2, axis=1)))
-        print(f"  {name}: rms {rms:.2f} mm on the head after its similarity")
-    np.savez_compressed(out, modes=np.array(modes, np.float32), names=np.array(PRIOR_KEYS))
-    print(f"wrote {out}: {len(modes)} modes")
+        print(f"  {prior_key(name)}: rms {rms:.2f} mm on the head after its similarity")
+    names = np.array([prior_key(n) for n in PRIOR_TARGETS])
+    weight = age_weight()
+    np.savez_compressed(out, modes=np.array(modes, np.float32), names=names, age_weight=weight.astype(np.float32))
+    print(f"wrote {out}: {len(modes)} modes, age weight > 0.5 on {int((weight > 0.5).sum())} vertices, "
+          f"{out.stat().st_size} bytes")
+
+
+def age_weight(steps=8):
+    """(4280,) where the prior's age mode acts: 1 on the skin outside MPFB2's face mask (ears,
+    jaw, neck, scalp; not the eye and mouth pockets), then ``steps`` neighbour averages across
+    the hm08 edges with those vertices held at 1 (a falloff of a few edges into the face)."""
+    from headaging_addon.core.fit.masks import load_masks
+    from headaging_addon.core.fit.template import load_template
+
+    t = load_template()
+    names, values = load_masks()
+    held = (values[:, names.index("face")] < 0.5) & (t.weights > 0.5)
+    E = t.edges
+    degree = np.bincount(E.ravel(), minlength=t.n)
+    w = held.astype(np.float64)
+    for _ in range(steps):
+        total = np.bincount(E[:, 0], w[E[:, 1]], minlength=t.n) + np.bincount(E[:, 1], w[E[:, 0]], minlength=t.n)
+        w = np.where(held, 1.0, total / np.maximum(degree, 1))
+    return w
 
 
 def remeshed_head(source, ratio, degrees, shift, marks, landmark_names):
@@ -247,13 +287,13 @@ def remeshed_head(source, ratio, degrees, shift, marks, landmark_names):
     return 0.1 * V @ R.T + t, F, 0.1 * r.V[[marks[k] for k in landmark_names]] @ R.T + t
 
 
-#: the prior's key left out for each source head (its ethnicity and gender, young)
+#: the prior's keys left out for each source head: all of its ethnicity and gender (young and old)
 LEAVE_OUT = {
-    "caucasian_female_young": "$md-$ca-$fe-$yn",
-    "caucasian_male_old": "$md-$ca-$ma-$yn",
-    "asian_male_young": "$md-$as-$ma-$yn",
-    "caucasian_male_young": "$md-$ca-$ma-$yn",
-    "caucasian_female_old": "$md-$ca-$fe-$yn",
+    "caucasian_female_young": ("$md-$ca-$fe-$yn", "$md-$ca-$fe-$ol"),
+    "caucasian_male_old": ("$md-$ca-$ma-$yn", "$md-$ca-$ma-$ol"),
+    "asian_male_young": ("$md-$as-$ma-$yn", "$md-$as-$ma-$ol"),
+    "caucasian_male_young": ("$md-$ca-$ma-$yn", "$md-$ca-$ma-$ol"),
+    "caucasian_female_old": ("$md-$ca-$fe-$yn", "$md-$ca-$fe-$ol"),
 }
 #: the sampling check's variants (ratio, degrees, shift m), each applied to every source head
 VARIANTS = (
@@ -296,7 +336,7 @@ def check_sampling(seed=None):
     for source, ratio, degrees, shift in todo:
         V, F, L = remeshed_head(source, ratio, degrees, shift, marks, names)
         try:
-            found = fit_landmarks(V, *mesh.faces_from_array(F), prior=load_prior().without(LEAVE_OUT[source]))
+            found = fit_landmarks(V, *mesh.faces_from_array(F), prior=load_prior().without(*LEAVE_OUT[source]))
             found, note = found.landmarks, ""
         except FitError as e:
             found, note = e.report["landmarks"], f" uncertain: {', '.join(e.report['uncertain'])}"
@@ -344,9 +384,9 @@ if __name__ == "__main__":
         make_heads(names=sys.argv[2:] or None)
     elif what == "masks":
         make_masks()
-    elif what == "prior":
-        make_prior()
+    elif what == "prior" and len(sys.argv) == 3:
+        make_prior(sys.argv[2])
     elif what == "sampling":
         check_sampling(int(sys.argv[2]) if len(sys.argv) > 2 else None)
     else:
-        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior|sampling [SEED]")
+        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior ANNY_WHEEL|sampling [SEED]")

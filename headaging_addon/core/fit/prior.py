@@ -27,22 +27,46 @@ from . import align as _align
 PRIOR_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hm08_prior.npz")
 #: ridge on ``c`` relative to the mean diagonal of the normal equations
 RIDGE = 1e-3
-#: most Gauss-Newton steps (it stops earlier once a step is below 1e-5)
+#: most Gauss-Newton steps per stage (it stops earlier once a step is below 1e-5)
 ITERATIONS = 12
+#: the name of the age mode (:meth:`ShapePrior.basis`)
+AGE = "age"
 
 
 @dataclass(frozen=True, eq=False)
 class ShapePrior:
-    names: tuple  # (K,) mode names
-    modes: np.ndarray  # (K, n, 3) float64, template units (dm)
+    """MPFB2 macro keys on the hm08 head and how the fit uses them (:meth:`basis`)."""
+
+    names: tuple  # (K,) key names, ``$md-$<ethnicity>-$<gender>-$<yn|ol>``
+    modes: np.ndarray  # (K, n, 3) float64 each key minus Basis, template units (dm)
+    age_weight: np.ndarray | None = None  # (n,) 0..1: where the age mode acts (None: no age mode)
 
     def without(self, *names):
-        """The prior without the modes named (unknown names are an error)."""
+        """The prior without the keys named (unknown names are an error)."""
         unknown = sorted(set(names) - set(self.names))
         if unknown:
             raise KeyError(f"no prior mode(s) {', '.join(unknown)}")
         keep = [k for k, n in enumerate(self.names) if n not in names]
-        return ShapePrior(names=tuple(self.names[k] for k in keep), modes=self.modes[keep])
+        return ShapePrior(
+            names=tuple(self.names[k] for k in keep), modes=self.modes[keep], age_weight=self.age_weight
+        )
+
+    def basis(self):
+        """The modes the fit weighs: ``(names (M,), modes (M, n, 3), late (M,) bool)``. Every young
+        key as it is, then one ``age`` mode (late): :attr:`age_weight` times the mean change from
+        young to old over the ethnicity-gender pairs whose two keys are both present (none
+        without such a pair). Old keys are used only through it."""
+        young = [k for k, n in enumerate(self.names) if n.endswith("-$yn")]
+        index = {n: k for k, n in enumerate(self.names)}
+        pairs = [(k, index[self.names[k][:-3] + "$ol"]) for k in young if self.names[k][:-3] + "$ol" in index]
+        names = [self.names[k] for k in young]
+        modes = [self.modes[k] for k in young]
+        if pairs and self.age_weight is not None:
+            age = np.mean([self.modes[o] - self.modes[y] for y, o in pairs], axis=0)
+            names.append(AGE)
+            modes.append(self.age_weight[:, None] * age)
+        late = np.array([n == AGE for n in names], dtype=bool)
+        return tuple(names), np.array(modes).reshape(len(names), *self.modes.shape[1:]), late
 
 
 @functools.lru_cache(maxsize=1)
@@ -51,8 +75,10 @@ def load_prior(path=PRIOR_PATH):
     with np.load(path) as data:
         modes = data["modes"].astype(np.float64)
         names = tuple(str(n) for n in data["names"])
+        age_weight = data["age_weight"].astype(np.float64)
     modes.flags.writeable = False
-    return ShapePrior(names=names, modes=modes)
+    age_weight.flags.writeable = False
+    return ShapePrior(names=names, modes=modes, age_weight=age_weight)
 
 
 @dataclass(frozen=True)
@@ -84,36 +110,40 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
     seed_idx = np.array(sorted(seeds or {}), dtype=np.int64)
     seed_pos = np.array([seeds[i] for i in seed_idx], dtype=np.float64).reshape(-1, 3)
     rows = np.concatenate([pick, seed_idx])
-    X0, D = Vt[rows], prior.modes[:, rows]  # (p, 3), (K, p, 3)
+    names, modes, late = prior.basis()
+    X0, D = Vt[rows], modes[:, rows]  # (p, 3), (K, p, 3)
     normals0 = _vertex_normals(template)[rows]
-    c = np.zeros(len(prior.names))
+    c = np.zeros(len(names))
     axes = np.repeat(np.eye(3)[None], len(seed_idx), axis=0).reshape(-1, 3)
     seed_w = 0.2 * len(pick) / max(len(seed_idx), 1)  # as the alignment weighs seeds
-    start = sim
-    its = 0
-    for _ in range(iterations):
-        its += 1
-        X = X0 + np.einsum("k,kpj->pj", c, D)
-        Q, n, keep, score = _pairs(points, sim, X[: len(pick)], normals0[: len(pick)])
-        if its == 1:
-            start_score = score
-        # rows of the linearised problem (template frame): one per skin pair along its normal,
-        # three per seed (point to point)
-        rows_x = np.concatenate([np.flatnonzero(keep), len(pick) + np.repeat(np.arange(len(seed_idx)), 3)])
-        U = sim.inverse_apply(np.vstack([Q[keep], np.repeat(seed_pos, 3, axis=0)]))
-        N = np.vstack([n[keep] @ sim.R, axes])
-        w = np.concatenate([np.ones(int(keep.sum())), np.full(3 * len(seed_idx), seed_w)])
-        step, c = _gauss_newton_step(X[rows_x], D[:, rows_x], U, N, w, c, ridge)
-        sim = _compose(sim, step)
-        if np.abs(step).max() < 1e-5:
-            break
+    start, its, start_score = sim, 0, None
+    # stage 1: the pose and the modes not late; stage 2 (when there are late modes): those alone,
+    # the pose and the others held
+    stages = [np.r_[np.ones(7, bool), ~late]] + ([np.r_[np.zeros(7, bool), late]] if late.any() else [])
+    for free in stages:
+        for _ in range(iterations):
+            its += 1
+            X = X0 + np.einsum("k,kpj->pj", c, D)
+            Q, n, keep, score = _pairs(points, sim, X[: len(pick)], normals0[: len(pick)])
+            start_score = score if start_score is None else start_score
+            # rows of the linearised problem (template frame): one per skin pair along its normal,
+            # three per seed (point to point)
+            rows_x = np.concatenate([np.flatnonzero(keep), len(pick) + np.repeat(np.arange(len(seed_idx)), 3)])
+            U = sim.inverse_apply(np.vstack([Q[keep], np.repeat(seed_pos, 3, axis=0)]))
+            N = np.vstack([n[keep] @ sim.R, axes])
+            w = np.concatenate([np.ones(int(keep.sum())), np.full(3 * len(seed_idx), seed_w)])
+            before = c
+            step, c = _gauss_newton_step(X[rows_x], D[:, rows_x], U, N, w, c, ridge, free)
+            sim = _compose(sim, step)
+            if np.abs(step if free[0] else c - before).max() < 1e-5:
+                break
     X = X0 + np.einsum("k,kpj->pj", c, D)
     score = _pairs(points, sim, X[: len(pick)], normals0[: len(pick)])[3]
     used = bool(score <= start_score)
     if not used:  # the prior made the fit worse (or failed): the bare template
         sim, c, score = start, np.zeros_like(c), start_score
-    V = Vt + np.einsum("k,knj->nj", c, prior.modes)
-    coefficients = {name: float(v) for name, v in zip(prior.names, c)}
+    V = Vt + np.einsum("k,knj->nj", c, modes)
+    coefficients = {name: float(v) for name, v in zip(names, c)}
     return PriorFit(similarity=sim, V=V, coefficients=coefficients, iterations=its, score=score, used=used)
 
 
@@ -133,14 +163,14 @@ def _pairs(points, sim, X, normals):
     return Q, n, keep, score
 
 
-def _gauss_newton_step(X, D, U, N, w, c, ridge):
+def _gauss_newton_step(X, D, U, N, w, c, ridge, free):
     """One linearised least-squares step of pose and weights together.
 
     Residual per row: ``N_i . ((1 + sigma) X_i + omega x X_i + tau + D_i dc - U_i)``; ``X`` (r, 3)
     the shaped template points, ``D`` (K, r, 3), ``U`` (r, 3) target points and ``N`` (r, 3) unit
     directions in the template frame, ``w`` (r,) weights. Minimises ``sum w r^2 + lam |c + dc|^2``
-    (``lam``: ``ridge`` times the mean diagonal of the weights' block). Returns ``((7,) sigma,
-    omega, tau; c + dc)``.
+    (``lam``: ``ridge`` times the mean diagonal of the weights' block) over the unknowns ``free``
+    ((7 + K,) bool; the others do not move). Returns ``((7,) sigma, omega, tau; c + dc)``.
     """
     K = D.shape[0]
     J = np.hstack(
@@ -157,7 +187,8 @@ def _gauss_newton_step(X, D, U, N, w, c, ridge):
     lam = ridge * float(np.mean(np.diag(H)[7:])) if K else 0.0
     H[7:, 7:] += lam * np.eye(K)
     g[7:] -= lam * c
-    x = np.linalg.solve(H, g)
+    x = np.zeros(7 + K)
+    x[free] = np.linalg.solve(H[np.ix_(free, free)], g[free])
     return x[:7], c + x[7:]
 
 
