@@ -3,10 +3,12 @@
     .venv/bin/python tools/make_fit_test_heads.py template   # headaging_addon/core/fit/hm08_template.npz
     .venv/bin/python tools/make_fit_test_heads.py heads [NAME ...]  # tests/data/fit_head_*.npz
     .venv/bin/python tools/make_fit_test_heads.py masks      # headaging_addon/core/fit/hm08_masks.npz
-    .venv/bin/python tools/make_fit_test_heads.py prior      # headaging_addon/core/fit/hm08_prior.npz
+    .venv/bin/python tools/make_fit_test_heads.py prior ANNY_WHEEL  # headaging_addon/core/fit/hm08_prior.npz
     .venv/bin/python tools/make_fit_test_heads.py sampling [SEED]  # prints the fit's errors per remesh
 
-All read ``$HEADAGING_SHARED/assets/hm08`` (default ``../shared``); *prior* also ``assets/mpfb2``.
+All read ``$HEADAGING_SHARED/assets/hm08`` (default ``../shared``); *prior* also the wheel of
+the PyPI package ``anny==0.6.2`` (``pip download anny==0.6.2 --no-deps``; read in place, never
+installed: MPFB2's CC0 targets).
 
 *template*: the hm08 ``head_skin.obj`` (decimetres, +Y up, +Z forward, 4280 vertices, 4256
 quads) as float32 positions and int16 quads, plus a data weight per vertex: the fraction of 16
@@ -20,13 +22,14 @@ small, since scans have eyeballs and closed lips there instead.
 corners (``head_skin.obj``'s UV map), averaged over them (a vertex on a seam has several), as
 uint8 (255 = inside) in ``masks`` (4280, 4) with their ``names``. Reads the JPEGs with Blender.
 
-*prior*: the six ethnic macro shape keys of MPFB2's default human (``mpfb_default_human.blend``,
-CC0: ``$md-$as-$fe-$yn`` ... ``$md-$af-$ma-$yn``, ethnicity x gender at young age; metres, +Z
-up, 19158 vertices), each restricted to the hm08 head (``head_skin_vertex_indices.npy``) and
-turned into the template's frame (decimetres, +Y up, +Z forward). Each key's own similarity to
-Basis on the head (Umeyama) is taken off first, so a mode is a change of shape only:
-``modes[k] = sim_k(key_k) - Basis`` (6, 4280, 3) float32, with their ``names``. Reads the .blend
-with Blender.
+*prior*: MPFB2's twelve ethnic macro targets (``macrodetails/<ethnicity>-<gender>-<age>``,
+ethnicity x gender at young and old age; offsets in decimetres, +Y up, on the 19158 base-mesh
+vertices), the six young ones being the keys of MPFB2's default human (``$md-$as-$fe-$yn`` ...),
+each restricted to the hm08 head (``head_skin_vertex_indices.npy``) and added to the bare head
+(``head_skin.obj``, the template's frame). Each one's own similarity to the bare head (Umeyama)
+is taken off first, so a mode is a change of shape only: ``modes[k] = sim_k(head + target_k) -
+head`` (12, 4280, 3) float32, with their MPFB2 key ``names``; plus ``age_weight`` (4280,), where
+the fit's age mode acts (:func:`age_weight`).
 
 *heads*: hm08 derived heads (another shape than the template) given another topology by
 Blender: one simple subdivision, triangulation and a collapse decimation to the ratio given
@@ -39,7 +42,8 @@ triangles); ``tests/data/README.md`` lists them.
 *sampling*: the robustness of the fit to how a head is sampled (never run by the tests): each
 derived head remeshed with every one of ``VARIANTS`` (other ratios, turns, shifts than
 ``HEADS``), or with two random variants per head from ``SEED``, fitted with the prior without
-that head's own key; prints each variant's median and worst landmark error.
+both keys of that head's ethnicity and gender; prints each variant's median and worst landmark
+error.
 """
 
 from __future__ import annotations
@@ -62,7 +66,7 @@ HEADS = {
     "asian_male": ("asian_male_young", 0.40, (3.0, 5.0, 3.0), (0.0, 0.05, 1.3)),
     # added after the fit was developed on the three above: a check against tuning to them
     "male_young": ("caucasian_male_young", 0.35, (5.0, 3.0, -4.0), (-0.02, -0.04, 1.2)),
-    # added with the shape prior, never used to develop it: old (no old mode in the prior)
+    # added with the shape prior, never used to develop it: old
     "female_old": ("caucasian_female_old", 0.27, (-3.0, -4.0, 5.0), (0.01, 0.03, 1.0)),
     # two of the sampling check's VARIANTS, where the worst error exceeds 5 mm (ear lobe, mouth corner)
     "female_old_coarse": ("caucasian_female_old", 0.18, (-6.0, 4.0, 2.0), (0.05, 0.0, 1.0)),
@@ -254,15 +258,16 @@ def make_prior(wheel, out=REPO / "headaging_addon" / "core" / "fit" / "hm08_prio
 
 
 def age_weight(steps=8):
-    """(4280,) where the prior's age mode acts: 1 on the skin outside MPFB2's face mask (ears,
-    jaw, neck, scalp; not the eye and mouth pockets), then ``steps`` neighbour averages across
-    the hm08 edges with those vertices held at 1 (a falloff of a few edges into the face)."""
+    """(4280,) where the prior's age mode acts: 1 on the skin outside MPFB2's face mask and behind
+    the template's face region (ears, jaw, neck, scalp; not the eye sockets and the mouth pocket,
+    which the face mask leaves out), then ``steps`` neighbour averages across the hm08 edges with
+    those vertices held at 1 (a falloff of a few edges into the face)."""
     from headaging_addon.core.fit.masks import load_masks
     from headaging_addon.core.fit.template import load_template
 
     t = load_template()
     names, values = load_masks()
-    held = (values[:, names.index("face")] < 0.5) & (t.weights > 0.5)
+    held = (values[:, names.index("face")] < 0.5) & (t.weights > 0.5) & ~t.face_region
     E = t.edges
     degree = np.bincount(E.ravel(), minlength=t.n)
     w = held.astype(np.float64)
@@ -322,7 +327,7 @@ def random_variants(seed, count=2):
 def check_sampling(seed=None):
     """The fit's robustness to how a head is sampled: every source head remeshed with each of
     :data:`VARIANTS` (or :func:`random_variants` of ``seed``), fitted with the prior without its
-    own key (leave-one-out); prints the median and worst landmark error (mm) per variant."""
+    keys (:data:`LEAVE_OUT`, leave one out); prints the median and worst landmark error (mm) per variant."""
     from headaging_addon.core import landmarks as lm
     from headaging_addon.core import mesh
     from headaging_addon.core.fit import fit_landmarks

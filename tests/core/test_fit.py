@@ -4,11 +4,12 @@ Accuracy is measured on hm08 derived heads given another topology (``tests/data`
 ``tools/make_fit_test_heads.py``: decimated triangles, metres, +Z up, turned by a few degrees)
 against the positions of the hm08 landmark vertices on those heads.
 
-The fit's shape prior (core/fit/prior) is made of MPFB2's six young ethnic macro keys, the same
-MakeHuman keys that made the young test heads: with the whole prior those heads are in its span
-(a circular check). So every head is also fitted with the prior *without* the key that made it
-(:data:`LEAVE_OUT`, leave one out) and without any prior; the old heads are out of the span in
-any case (no old key is in the prior).
+The fit's shape prior (core/fit/prior) is made of MPFB2's twelve ethnic macro keys (young and
+old), the same MakeHuman keys that made the test heads (each head is Basis plus one key): with
+the whole prior the young heads are in its span and the old ones nearly (a circular check). So
+every head is also fitted with the prior *without* both keys of its ethnicity and gender
+(:data:`LEAVE_OUT`, leave one out: young and old, so the age mode is made of the other pairs
+only) and without any prior.
 """
 
 from pathlib import Path
@@ -20,22 +21,22 @@ from headaging_addon.core import landmarks as lm
 from headaging_addon.core import mesh
 from headaging_addon.core.errors import HeadagingError
 from headaging_addon.core.fit import FitError, align, fit_landmarks, nicp, pipeline, target, units
-from headaging_addon.core.fit.prior import load_prior
+from headaging_addon.core.fit.prior import AGE, load_prior
 from headaging_addon.core.fit.template import load_template
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 #: the fit was developed on the first three; male_young was added afterwards as a held-out check,
 #: female_old with the shape prior
 HEADS = ("female_young", "male_old", "asian_male", "male_young", "female_old")
-#: the prior's key with each head's ethnicity and gender (young; the old heads' own keys are absent)
+#: the prior's keys with each head's ethnicity and gender (young first, then old)
 LEAVE_OUT = {
-    "female_young": "$md-$ca-$fe-$yn",
-    "male_old": "$md-$ca-$ma-$yn",
-    "asian_male": "$md-$as-$ma-$yn",
-    "male_young": "$md-$ca-$ma-$yn",
-    "female_old": "$md-$ca-$fe-$yn",
+    "female_young": ("$md-$ca-$fe-$yn", "$md-$ca-$fe-$ol"),
+    "male_old": ("$md-$ca-$ma-$yn", "$md-$ca-$ma-$ol"),
+    "asian_male": ("$md-$as-$ma-$yn", "$md-$as-$ma-$ol"),
+    "male_young": ("$md-$ca-$ma-$yn", "$md-$ca-$ma-$ol"),
+    "female_old": ("$md-$ca-$fe-$yn", "$md-$ca-$fe-$ol"),
 }
-OUT_OF_SPAN = ("male_old", "female_old")
+OLD = ("male_old", "female_old")
 
 
 def load_head(name):
@@ -68,7 +69,7 @@ def fits():
 
 @pytest.fixture(scope="module")
 def fits_leave_one_out():
-    return _fit_all(lambda name: load_prior().without(LEAVE_OUT[name]))
+    return _fit_all(lambda name: load_prior().without(*LEAVE_OUT[name]))
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +135,7 @@ def test_remeshed_heads_landmark_median_error(fits, name):
 
 @pytest.mark.parametrize("name", HEADS)
 def test_leave_one_out_landmark_median_error(fits_leave_one_out, name):
-    """Median <= 2 mm also with the prior that lacks the head's own key."""
+    """Median <= 2 mm also with the prior that lacks the head's own keys."""
     result, _, truth = fits_leave_one_out[name]
     assert np.median(list(errors_mm(result, truth).values())) <= 2.0
 
@@ -150,26 +151,36 @@ def test_prior_never_makes_the_worst_error_worse(fits, fits_leave_one_out, fits_
 
 @pytest.mark.parametrize("name", ["female_young", "asian_male", "male_young"])
 def test_prior_weights_find_the_key_that_made_a_young_head(fits, name):
-    """Each young head is Basis plus one key at 1.0: the fitted weights say which (report)."""
+    """Each young head is Basis plus one young key at 1.0: the fitted weights say which (report),
+    and the age mode (fitted after them, on what they leave) stays near 0."""
     rep = fits[name][0].report["prior"]
     assert rep["used"]
     weights = rep["coefficients"]
-    assert weights[LEAVE_OUT[name]] == pytest.approx(1.0, abs=0.1)
-    assert all(abs(v) < 0.15 for k, v in weights.items() if k != LEAVE_OUT[name])
+    own = LEAVE_OUT[name][0]
+    assert weights[own] == pytest.approx(1.0, abs=0.1)
+    assert all(abs(v) < 0.15 for k, v in weights.items() if k != own)
+    assert abs(weights[AGE]) < 0.05
+
+
+def test_age_weight_tells_the_old_heads_from_the_young(fits_leave_one_out):
+    """Leaving out both keys of a head's ethnicity and gender, the age mode's weight is larger on
+    every old head than on any young one (measured LOO: old 0.54, 0.44; young -0.05 to 0.20)."""
+    age = {name: fits_leave_one_out[name][0].report["prior"]["coefficients"][AGE] for name in HEADS}
+    assert min(age[name] for name in OLD) > 0.3
+    assert min(age[name] for name in OLD) > max(v for name, v in age.items() if name not in OLD)
 
 
 def test_worst_error_with_the_shipped_prior(fits):
-    """Worst <= 5 mm with the shipped prior on every head. Circular for the three young heads
-    (their own key is in the prior); the old heads are out of its span (no old key). The honest
-    check of issue 12's target is the leave-one-out test below."""
+    """Worst <= 5 mm with the shipped prior on every head. Circular (each head's own key is in the
+    prior, and the age mode is made partly of its pair); the honest check of issue 12's target
+    is the leave-one-out test below."""
     assert max(worst_mm(fits, name) for name in HEADS) <= 5.0
-    assert max(worst_mm(fits, name) for name in OUT_OF_SPAN) <= 5.0
 
 
 def test_remeshed_heads_landmark_worst_error_leave_one_out(fits_leave_one_out):
     """Issue 12's target, worst <= 5 mm on every head, with the prior that lacks the head's own
-    key. Measured median / worst mm: female_young 0.81 / 4.67 (g), male_old 0.78 / 4.76 (go),
-    asian_male 1.24 / 4.90 (ch), male_young 0.54 / 2.70 (g), female_old 0.61 / 4.84 (sba). The
+    keys. Measured median / worst mm: female_young 0.85 / 4.60 (g), male_old 0.80 / 3.05 (go),
+    asian_male 1.06 / 4.90 (ch), male_young 0.43 / 2.51 (g), female_old 0.55 / 4.75 (g). The
     same heads sampled otherwise do not all hold it (test_fit_sampling.py)."""
     assert max(worst_mm(fits_leave_one_out, name) for name in HEADS) <= 5.0
 
@@ -179,7 +190,7 @@ def _leave_one_out_without(name, monkeypatch, **settings):
     for key, value in settings.items():
         monkeypatch.setattr(pipeline, key, value)
     V, fv, fs, truth = load_head(name)
-    return errors_mm(fit_landmarks(V, fv, fs, prior=load_prior().without(LEAVE_OUT[name])), truth)
+    return errors_mm(fit_landmarks(V, fv, fs, prior=load_prior().without(*LEAVE_OUT[name])), truth)
 
 
 def test_pulling_along_the_ears_places_the_ear_landmarks(fits_leave_one_out, monkeypatch):

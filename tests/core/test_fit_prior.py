@@ -1,9 +1,10 @@
 """The linear shape prior of the landmark fit (core/fit/prior): its modes and its fit.
 
-The modes are MPFB2's six young ethnic macro keys on the hm08 head. The hm08 derived heads in
-``tests/data/hm08`` were made with the same keys, so they check the frame and units of the
-modes. The fit's accuracy on remeshed heads, with the prior and without the key that made
-each head (leave one out), is measured in ``test_fit.py``.
+The keys are MPFB2's twelve ethnic macro keys (young and old) on the hm08 head; the fit weighs
+the young ones and one age mode made of the pairs. The hm08 derived heads in ``tests/data/hm08``
+were made with the same keys, so they check the frame and units of the modes. The fit's accuracy
+on remeshed heads, with the prior and without the keys of each head's ethnicity and gender
+(leave one out), is measured in ``test_fit.py``.
 """
 
 from pathlib import Path
@@ -18,13 +19,13 @@ from headaging_addon.core.fit.template import load_template
 from headaging_addon.core.objfile import read_obj
 
 HM08 = Path(__file__).resolve().parents[1] / "data" / "hm08"
-KEYS = tuple(f"$md-${e}-${g}-$yn" for e in ("as", "ca", "af") for g in ("fe", "ma"))
+KEYS = tuple(f"$md-${e}-${g}-${a}" for a in ("yn", "ol") for e in ("as", "ca", "af") for g in ("fe", "ma"))
 
 
-def test_modes_are_the_six_young_ethnic_keys_without_their_rigid_part():
+def test_modes_are_the_twelve_ethnic_keys_without_their_rigid_part():
     p = fp.load_prior()
     t = load_template()
-    assert p.names == KEYS and p.modes.shape == (6, t.n, 3)
+    assert p.names == KEYS and p.modes.shape == (12, t.n, 3)
     mirror = lm.mirror_vertex_map(t.V + t.offset, tol=1e-4)
     ok = mirror >= 0
     for D in p.modes:
@@ -38,7 +39,9 @@ def test_modes_are_the_six_young_ethnic_keys_without_their_rigid_part():
         assert np.abs(D[ok] - flip).max() < 1e-4
 
 
-@pytest.mark.parametrize("head, key", [("caucasian_male_young", 3), ("asian_male_young", 1)])
+@pytest.mark.parametrize(
+    "head, key", [("caucasian_male_young", 3), ("asian_male_young", 1), ("caucasian_female_old", 8)]
+)
 def test_a_mode_is_the_derived_head_made_with_its_key(head, key):
     """The hm08 derived head made with one key at 1.0 is the template plus that mode (after a
     similarity): the modes are in the template's frame and units."""
@@ -47,7 +50,7 @@ def test_a_mode_is_the_derived_head_made_with_its_key(head, key):
     shaped = t.V + fp.load_prior().modes[key]
     placed = align.umeyama(H, shaped).apply(H)
     assert np.abs(placed - shaped).max() < 1e-4  # dm (0.01 mm)
-    other = t.V + fp.load_prior().modes[(key + 2) % 6]
+    other = t.V + fp.load_prior().modes[(key + 2) % 12]
     assert np.abs(align.umeyama(H, other).apply(H) - other).max() > 0.05  # another key is 5 mm off
 
 
@@ -60,11 +63,32 @@ def test_without_drops_the_named_modes_only():
         p.without("$md-$ca-$ma-$old")
 
 
+def test_the_age_mode_is_the_mean_change_of_the_pairs_left_outside_the_face():
+    """basis(): the young keys, then ``age``, the mean old - young change over the ethnicity-gender
+    pairs with both keys present, times the age weight (1 off the face, 0 on it); a pair with a
+    key left out does not count, and without any pair there is no age mode."""
+    p = fp.load_prior()
+    t = load_template()
+    names, modes, late = p.without("$md-$ca-$fe-$yn", "$md-$ca-$fe-$ol", "$md-$af-$ma-$ol").basis()
+    young = [k for k in KEYS[:6] if k not in ("$md-$ca-$fe-$yn",)]
+    assert names == (*young, fp.AGE) and late.tolist() == [False] * 5 + [True]
+    pairs = [(k, k[:-3] + "$ol") for k in young if k not in ("$md-$af-$ma-$yn",)]
+    change = np.mean([p.modes[KEYS.index(o)] - p.modes[KEYS.index(y)] for y, o in pairs], axis=0)
+    assert np.allclose(modes[-1], p.age_weight[:, None] * change)
+    assert np.allclose(modes[:5], [p.modes[KEYS.index(k)] for k in young])
+    # the weight: 1 on the ears, 0 on the face's skin (brow, nose, lips), near 0 at the mouth corners
+    w = p.age_weight
+    assert all(w[t.landmarks[k]] == 1.0 for k in ("sba_l", "pa_r", "sa_l", "t_r"))
+    assert all(w[t.landmarks[k]] < 1e-3 for k in ("g", "n", "prn", "ls", "sci_l", "al_r"))
+    assert w[t.landmarks["ch_l"]] < 0.05
+    assert fp.load_prior().without(*KEYS[6:]).basis()[0] == KEYS[:6]  # no old key: no age mode
+
+
 def test_fit_recovers_the_weights_and_pose_of_a_head_made_from_the_modes():
     """The template shaped by known weights, in millimetres and turned: from the alignment,
     the prior's fit finds the weights and the similarity."""
     t = load_template()
-    p = fp.load_prior()
+    p = fp.load_prior().without(*KEYS[6:])  # the young keys alone: no late stage
     c = np.array([0.6, 0.0, -0.3, 0.5, 0.0, 0.25])  # any sign: the span, not only MakeHuman mixes
     a = np.radians(12.0)
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])

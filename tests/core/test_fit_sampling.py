@@ -2,8 +2,8 @@
 
 Two heads of ``tests/data`` are two of the sampling check's variants (``tools/make_fit_test_heads.py
 sampling``): female_old decimated coarser (ratio 0.18) and asian_male finer (0.5) than the heads
-the fit was developed on, turned and moved otherwise. Each is fitted with the prior less its own
-key (leave one out). The median holds; the worst error does not yet: the ear lobe (female_old,
+the fit was developed on, turned and moved otherwise. Each is fitted with the prior less both
+keys of its ethnicity and gender (leave one out). The median holds; the worst error does not yet: the ear lobe (female_old,
 sba / pa) and the mouth corners (asian_male, ch) move with the sampling, which is issue 12's open
 part, so that check is a strict expected failure (it fails the suite once the fit meets it).
 """
@@ -16,17 +16,20 @@ from headaging_addon.core.fit.prior import load_prior
 
 from .test_fit import errors_mm, load_head
 
-#: head -> the prior's key that made it (left out)
-RESAMPLED = {"female_old_coarse": "$md-$ca-$fe-$yn", "asian_male_fine": "$md-$as-$ma-$yn"}
+#: head -> the prior's keys of its ethnicity and gender (left out: young and old)
+RESAMPLED = {
+    "female_old_coarse": ("$md-$ca-$fe-$yn", "$md-$ca-$fe-$ol"),
+    "asian_male_fine": ("$md-$as-$ma-$yn", "$md-$as-$ma-$ol"),
+}
 
 
 @pytest.fixture(scope="module")
 def resampled_errors():
     """name -> {landmark: error mm} of the leave-one-out fit (a few seconds per head)."""
     out = {}
-    for name, key in RESAMPLED.items():
+    for name, keys in RESAMPLED.items():
         V, fv, fs, truth = load_head(name)
-        out[name] = errors_mm(fit_landmarks(V, fv, fs, prior=load_prior().without(key)), truth)
+        out[name] = errors_mm(fit_landmarks(V, fv, fs, prior=load_prior().without(*keys)), truth)
     return out
 
 

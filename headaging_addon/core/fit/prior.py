@@ -3,15 +3,21 @@
 The template's shape is ``V + sum_k c_k D_k``: ``D_k`` (4280, 3) are deformation modes of the
 hm08 head in the template's frame (decimetres), ``c`` their weights. :func:`fit_prior` finds the
 similarity and ``c`` together by Gauss-Newton steps of a point-to-plane ICP (pairs found again
-each step: closest target vertex, its tangent plane, the closest 80 %; a small ridge on ``c``).
+each step: closest target vertex, its tangent plane, the closest 80 %; a small ridge on ``c``),
+then the *late* modes alone with the pose and the other weights held (the age mode: what the
+ethnic keys and the pose leave, they do not take from it).
 Point to plane counts only the distance across the skin, so the shape, not the pairing, decides
 where a template vertex lies along it. The non-rigid ICP (:mod:`.nicp`) then starts from that
 shape, and its stiffness holds the deformation near it instead of near the bare template.
 
 ``hm08_prior.npz`` (beside this module, CC0, made by ``tools/make_fit_test_heads.py prior``):
-``modes`` (K, 4280, 3) float32 decimetres and their ``names``. The shipped modes are MPFB2's
-six ethnic macro shape keys at young age (ethnicity x gender), each with its own rigid and scale
-part relative to Basis taken off.
+``modes`` (K, 4280, 3) float32 decimetres, their ``names`` and ``age_weight`` (4280,). The
+shipped keys are MPFB2's twelve ethnic macro keys (ethnicity x gender, young and old), each with
+its own rigid and scale part relative to the bare head taken off. The fit weighs the young keys
+and one age mode (:meth:`ShapePrior.basis`): the mean change from young to old over the pairs
+present, outside the face (``age_weight``). MakeHuman's old keys disagree with each other on the
+face (the brow, the glabella slides along the skin), which point-to-plane pairs cannot see, so
+there the age mode is 0.
 """
 
 from __future__ import annotations
@@ -169,7 +175,7 @@ def _gauss_newton_step(X, D, U, N, w, c, ridge, free):
     Residual per row: ``N_i . ((1 + sigma) X_i + omega x X_i + tau + D_i dc - U_i)``; ``X`` (r, 3)
     the shaped template points, ``D`` (K, r, 3), ``U`` (r, 3) target points and ``N`` (r, 3) unit
     directions in the template frame, ``w`` (r,) weights. Minimises ``sum w r^2 + lam |c + dc|^2``
-    (``lam``: ``ridge`` times the mean diagonal of the weights' block) over the unknowns ``free``
+    (``lam``: ``ridge`` times the mean diagonal of the free weights' block) over the unknowns ``free``
     ((7 + K,) bool; the others do not move). Returns ``((7,) sigma, omega, tau; c + dc)``.
     """
     K = D.shape[0]
@@ -184,7 +190,8 @@ def _gauss_newton_step(X, D, U, N, w, c, ridge, free):
     r = np.einsum("ij,ij->i", N, U - X)
     H = J.T @ (w[:, None] * J)
     g = J.T @ (w * r)
-    lam = ridge * float(np.mean(np.diag(H)[7:])) if K else 0.0
+    fitted = free[7:]
+    lam = ridge * float(np.mean(np.diag(H)[7:][fitted])) if fitted.any() else 0.0
     H[7:, 7:] += lam * np.eye(K)
     g[7:] -= lam * c
     x = np.zeros(7 + K)
