@@ -196,7 +196,7 @@ def _leave_one_out_without(name, monkeypatch, **settings):
 def test_pulling_along_the_ears_places_the_ear_landmarks(fits_leave_one_out, monkeypatch):
     """With the prior the NICP pulls across the skin only, except in the ears and lips, whose folds
     say where a vertex belongs along the skin. Without that (no feature masks), female_old's ear
-    lobes land farther off (measured sba 4.8 -> 7.1 mm)."""
+    lobes land farther off (measured worst of the ear landmarks 3.7 (sa) -> 7.2 mm (sba))."""
     ears = ("sba_l", "sba_r", "sa_l", "sa_r", "pa_l", "pa_r")
     err = errors_mm(fits_leave_one_out["female_old"][0], fits_leave_one_out["female_old"][2])
     without = _leave_one_out_without("female_old", monkeypatch, FEATURE_MASKS=())
@@ -205,11 +205,11 @@ def test_pulling_along_the_ears_places_the_ear_landmarks(fits_leave_one_out, mon
 
 def test_the_lips_stiffness_holds_the_mouth_corners(fits_leave_one_out, monkeypatch):
     """The schedule's last, low stiffness would let the lip margins slide and the mouth corners
-    (in the mouth pocket, no data) with them: measured on asian_male, ch 4.9 -> 5.4 mm without
-    the lips' own stiffness."""
+    (in the mouth pocket, no data) with them: measured on asian_male, ch 4.90 -> 5.06 mm without
+    the lips' own stiffness (4.9 -> 5.4 with the prior of young keys only)."""
     err = errors_mm(fits_leave_one_out["asian_male"][0], fits_leave_one_out["asian_male"][2])
     without = _leave_one_out_without("asian_male", monkeypatch, LIPS_STIFFNESS=0.0)
-    assert max(err["ch_l"], err["ch_r"]) + 0.2 < min(without["ch_l"], without["ch_r"])
+    assert max(err["ch_l"], err["ch_r"]) + 0.1 < min(without["ch_l"], without["ch_r"])
 
 
 def test_landmarks_lie_on_the_surface_at_their_vertex(fits):

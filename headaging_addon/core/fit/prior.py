@@ -35,6 +35,9 @@ PRIOR_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hm08_prio
 RIDGE = 1e-3
 #: most Gauss-Newton steps per stage (it stops earlier once a step is below 1e-5)
 ITERATIONS = 12
+#: ridge of the late stage (the age mode alone): it shrinks the age weight, which MakeHuman's old
+#: keys, disagreeing with each other around the ears, do not pin down well
+LATE_RIDGE = 1.0
 #: the name of the age mode (:meth:`ShapePrior.basis`)
 AGE = "age"
 
@@ -97,7 +100,9 @@ class PriorFit:
     used: bool = True  # False: the prior fitted worse than the start, which is returned
 
 
-def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations=ITERATIONS, ridge=RIDGE):
+def fit_prior(
+    template, target, sim, prior, seeds=None, samples=3000, iterations=ITERATIONS, ridge=RIDGE, late_ridge=LATE_RIDGE
+):
     """Fit the pose and the prior's weights to ``target`` (a :class:`.TargetSurface` in object
     space) from the similarity ``sim`` (template -> object). ``seeds``: ``{vertex index: (3,)
     object-space point}`` held with a high weight. Returns :class:`PriorFit`.
@@ -139,7 +144,8 @@ def fit_prior(template, target, sim, prior, seeds=None, samples=3000, iterations
             N = np.vstack([n[keep] @ sim.R, axes])
             w = np.concatenate([np.ones(int(keep.sum())), np.full(3 * len(seed_idx), seed_w)])
             before = c
-            step, c = _gauss_newton_step(X[rows_x], D[:, rows_x], U, N, w, c, ridge, free)
+            lam = ridge if free[0] else late_ridge
+            step, c = _gauss_newton_step(X[rows_x], D[:, rows_x], U, N, w, c, lam, free)
             sim = _compose(sim, step)
             if np.abs(step if free[0] else c - before).max() < 1e-5:
                 break
