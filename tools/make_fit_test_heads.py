@@ -208,10 +208,21 @@ def make_masks(out=REPO / "headaging_addon" / "core" / "fit" / "hm08_masks.npz")
 
 
 #: MPFB2's short names of the macro targets' parts (its shape keys are named so: ``$md-$ca-$ma-$ol``)
-_SHORT = {"asian": "as", "caucasian": "ca", "african": "af", "female": "fe", "male": "ma", "young": "yn", "old": "ol"}
+_SHORT = {
+    "asian": "as",
+    "caucasian": "ca",
+    "african": "af",
+    "female": "fe",
+    "male": "ma",
+    "young": "yn",
+    "old": "ol",
+}
 #: the prior's modes, young first (the keys of MPFB2's default human), then old: ethnicity x gender
 PRIOR_TARGETS = tuple(
-    f"{e}-{g}-{a}" for a in ("young", "old") for e in ("asian", "caucasian", "african") for g in ("female", "male")
+    f"{e}-{g}-{a}"
+    for a in ("young", "old")
+    for e in ("asian", "caucasian", "african")
+    for g in ("female", "male")
 )
 
 
@@ -252,9 +263,13 @@ def make_prior(wheel, out=REPO / "headaging_addon" / "core" / "fit" / "hm08_prio
         print(f"  {prior_key(name)}: rms {rms:.2f} mm on the head after its similarity")
     names = np.array([prior_key(n) for n in PRIOR_TARGETS])
     weight = age_weight()
-    np.savez_compressed(out, modes=np.array(modes, np.float32), names=names, age_weight=weight.astype(np.float32))
-    print(f"wrote {out}: {len(modes)} modes, age weight > 0.5 on {int((weight > 0.5).sum())} vertices, "
-          f"{out.stat().st_size} bytes")
+    np.savez_compressed(
+        out, modes=np.array(modes, np.float32), names=names, age_weight=weight.astype(np.float32)
+    )
+    print(
+        f"wrote {out}: {len(modes)} modes, age weight > 0.5 on {int((weight > 0.5).sum())} vertices, "
+        f"{out.stat().st_size} bytes"
+    )
 
 
 def age_weight(steps=8):
@@ -272,7 +287,9 @@ def age_weight(steps=8):
     degree = np.bincount(E.ravel(), minlength=t.n)
     w = held.astype(np.float64)
     for _ in range(steps):
-        total = np.bincount(E[:, 0], w[E[:, 1]], minlength=t.n) + np.bincount(E[:, 1], w[E[:, 0]], minlength=t.n)
+        total = np.bincount(E[:, 0], w[E[:, 1]], minlength=t.n) + np.bincount(
+            E[:, 1], w[E[:, 0]], minlength=t.n
+        )
         w = np.where(held, 1.0, total / np.maximum(degree, 1))
     return w
 
@@ -341,7 +358,9 @@ def check_sampling(seed=None):
     for source, ratio, degrees, shift in todo:
         V, F, L = remeshed_head(source, ratio, degrees, shift, marks, names)
         try:
-            found = fit_landmarks(V, *mesh.faces_from_array(F), prior=load_prior().without(*LEAVE_OUT[source]))
+            found = fit_landmarks(
+                V, *mesh.faces_from_array(F), prior=load_prior().without(*LEAVE_OUT[source])
+            )
             found, note = found.landmarks, ""
         except FitError as e:
             found, note = e.report["landmarks"], f" uncertain: {', '.join(e.report['uncertain'])}"
@@ -394,4 +413,6 @@ if __name__ == "__main__":
     elif what == "sampling":
         check_sampling(int(sys.argv[2]) if len(sys.argv) > 2 else None)
     else:
-        sys.exit("usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior ANNY_WHEEL|sampling [SEED]")
+        sys.exit(
+            "usage: make_fit_test_heads.py template|heads [NAME ...]|masks|prior ANNY_WHEEL|sampling [SEED]"
+        )

@@ -114,3 +114,23 @@ def test_the_bare_template_gets_zero_weights():
     fit = fp.fit_prior(t, surf, align.align(t, surf).similarity, fp.load_prior())
     assert max(abs(v) for v in fit.coefficients.values()) < 0.02
     assert np.abs(fit.similarity.apply(fit.V) - V).max() < 2e-4  # m
+
+
+def test_the_age_mode_is_fitted_after_the_pose_and_the_ethnic_weights():
+    """A head made of young keys plus the age mode: the young weights and the pose come out as
+    with no age mode at all (the late stage holds them), and the age weight then brings the
+    shape closer (shrunk by its ridge, so below the 0.8 it was made with)."""
+    t = load_template()
+    p = fp.load_prior()
+    names, modes, late = p.basis()
+    c = np.array([0.0, 0.4, 0.0, 0.6, 0.0, 0.0, 0.8])
+    V = 100.0 * (t.V + np.einsum("k,knj->nj", c, modes)) + [5.0, -40.0, 12.0]
+    surf = target.prepare_target(V, t.face_verts, t.face_starts)
+    start = align.align(t, surf).similarity
+    with_age = fp.fit_prior(t, surf, start, p)
+    young_only = fp.fit_prior(t, surf, start, p.without(*KEYS[6:]))
+    got = [with_age.coefficients[k] - young_only.coefficients[k] for k in KEYS[:6]]
+    assert np.abs(got).max() < 1e-9  # the same up to rounding
+    assert np.allclose(with_age.similarity.R, young_only.similarity.R, atol=1e-9)
+    assert 0.1 < with_age.coefficients[fp.AGE] < 0.8
+    assert with_age.score < young_only.score

@@ -35,7 +35,7 @@ def resampled_errors():
 
 @pytest.mark.parametrize("name", RESAMPLED)
 def test_resampled_heads_landmark_median_error(resampled_errors, name):
-    """Median <= 2 mm (measured female_old_coarse 0.65, asian_male_fine 0.86)."""
+    """Median <= 2 mm (measured female_old_coarse 0.64, asian_male_fine 1.25)."""
     assert np.median(list(resampled_errors[name].values())) <= 2.0
 
 
@@ -51,7 +51,7 @@ def test_resampled_heads_landmark_worst_error(resampled_errors):
 
 def test_resampled_heads_fail_only_where_the_sampling_moves_the_fit(resampled_errors):
     """Every landmark but those of the ears and the mouth corners within 5 mm: the open part of
-    the issue is confined to them (measured worst elsewhere: female_old_coarse 4.41 g, asian_male_fine 4.22 tr)."""
+    the issue is confined to them (measured worst elsewhere: female_old_coarse 4.50 g, asian_male_fine 4.43 tr)."""
     unstable = {"sba_l", "sba_r", "pa_l", "pa_r", "sa_l", "sa_r", "ch_l", "ch_r"}
     for err in resampled_errors.values():
         assert max(v for k, v in err.items() if k not in unstable) <= 5.0

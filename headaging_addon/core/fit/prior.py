@@ -4,8 +4,8 @@ The template's shape is ``V + sum_k c_k D_k``: ``D_k`` (4280, 3) are deformation
 hm08 head in the template's frame (decimetres), ``c`` their weights. :func:`fit_prior` finds the
 similarity and ``c`` together by Gauss-Newton steps of a point-to-plane ICP (pairs found again
 each step: closest target vertex, its tangent plane, the closest 80 %; a small ridge on ``c``),
-then the *late* modes alone with the pose and the other weights held (the age mode: what the
-ethnic keys and the pose leave, they do not take from it).
+then the *late* modes alone with the pose and the other weights held and a stronger ridge
+(:data:`LATE_RIDGE`; the age mode: it fits what the ethnic keys and the pose leave).
 Point to plane counts only the distance across the skin, so the shape, not the pairing, decides
 where a template vertex lies along it. The non-rigid ICP (:mod:`.nicp`) then starts from that
 shape, and its stiffness holds the deformation near it instead of near the bare template.
@@ -101,7 +101,15 @@ class PriorFit:
 
 
 def fit_prior(
-    template, target, sim, prior, seeds=None, samples=3000, iterations=ITERATIONS, ridge=RIDGE, late_ridge=LATE_RIDGE
+    template,
+    target,
+    sim,
+    prior,
+    seeds=None,
+    samples=3000,
+    iterations=ITERATIONS,
+    ridge=RIDGE,
+    late_ridge=LATE_RIDGE,
 ):
     """Fit the pose and the prior's weights to ``target`` (a :class:`.TargetSurface` in object
     space) from the similarity ``sim`` (template -> object). ``seeds``: ``{vertex index: (3,)
@@ -139,7 +147,9 @@ def fit_prior(
             start_score = score if start_score is None else start_score
             # rows of the linearised problem (template frame): one per skin pair along its normal,
             # three per seed (point to point)
-            rows_x = np.concatenate([np.flatnonzero(keep), len(pick) + np.repeat(np.arange(len(seed_idx)), 3)])
+            rows_x = np.concatenate(
+                [np.flatnonzero(keep), len(pick) + np.repeat(np.arange(len(seed_idx)), 3)]
+            )
             U = sim.inverse_apply(np.vstack([Q[keep], np.repeat(seed_pos, 3, axis=0)]))
             N = np.vstack([n[keep] @ sim.R, axes])
             w = np.concatenate([np.ones(int(keep.sum())), np.full(3 * len(seed_idx), seed_w)])
