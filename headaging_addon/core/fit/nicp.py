@@ -51,6 +51,7 @@ class NicpResult:
     converged: bool = True
     last_motion: np.ndarray | None = None  # (n,) motion over the last stage
     last_step: np.ndarray | None = None  # (n,) motion in the last iteration
+    paired: np.ndarray | None = None  # (n,) bool, a pair found at the end whatever the vertex's weight
 
 
 def _laplacian(n, edges, weights=None):
@@ -122,6 +123,7 @@ def register(
     beta=1.0,
     eps=5e-4,
     max_iterations=6,
+    min_iterations=1,
     reuse=True,
     symmetric=True,
     lam=0.05,
@@ -133,7 +135,10 @@ def register(
     already in the template frame). ``seeds``: ``{vertex index: (3,) target point}``.
 
     Returns :class:`NicpResult`. ``eps``: stop a stage when 90 % of the vertices moved less than this
-    (template units, 5e-4 dm = 0.05 mm) in an iteration; ``max_iterations`` per stage.
+    (template units, 5e-4 dm = 0.05 mm) in an iteration, after ``min_iterations`` at least;
+    ``max_iterations`` per stage (``min_iterations = max_iterations``: every stage runs as many
+    iterations whatever the head, so a part still moving when most have settled, such as an ear
+    rim, does not stop wherever a change elsewhere happens to end the stage).
     ``symmetric``: add the target-to-template pairs (:func:`_pull_back`); ``lam``, ``kappa``: see
     :func:`correspondences` (``kappa`` and ``cos_normal`` may be per vertex (n,); a vertex with
     ``kappa`` 0 gets target-to-template pulls across the skin only). ``extra_stiffness`` (n,): a
@@ -156,7 +161,7 @@ def register(
     start_of_stage, moved = P.copy(), np.inf
     order = _block_order(template)
     pairing = {"symmetric": symmetric, "lam": lam, "kappa": kappa, "cos_normal": cos_normal}
-    options = dict(pairing, eps=eps, max_iterations=max_iterations)
+    options = dict(pairing, eps=eps, max_iterations=max_iterations, min_iterations=min_iterations)
     for alpha, tau in schedule:
         Ks = K if K_extra is None else K + K_extra / (alpha * alpha)
         b2 = (10.0 * beta * alpha / schedule[0][0]) ** 2 if len(seed_idx) else 0.0
@@ -181,7 +186,7 @@ def register(
     result.converged = moved < eps * 20
     N = _mesh.vertex_normals(P, template.face_verts, template.face_starts)
     U, dist, ok = correspondences(target, P, N, schedule[-1][1])
-    result.V, result.matched, result.distance = P, ok & (w > 0), dist
+    result.V, result.matched, result.distance, result.paired = P, ok & (w > 0), dist, ok
     result.last_motion = np.linalg.norm(P - start_of_stage, axis=1)
     result.last_step = last_step
     return result
@@ -203,8 +208,10 @@ def _stage(
     cos_normal,
     eps,
     max_iterations,
+    min_iterations=1,
 ):
-    """Iterate one stiffness: correspondences, solve, until 90 % of the vertices move < ``eps``.
+    """Iterate one stiffness: correspondences, solve, until 90 % of the vertices move < ``eps``
+    (after ``min_iterations``) or ``max_iterations``.
 
     ``lu``: the stage's factorisation (proximal targets for dropped pairs), or None with
     ``system(ok, U) -> (factorisation, rhs)`` to factorise every iteration. Returns ``(P, moved,
@@ -212,7 +219,7 @@ def _stage(
     """
     n = len(P)
     moved, its = np.inf, 0
-    while its < max_iterations and moved >= eps:
+    while its < max_iterations and (moved >= eps or its < min_iterations):
         its += 1
         N = _mesh.vertex_normals(P, template.face_verts, template.face_starts)
         U, dist, ok = correspondences(target, P, N, tau, lam, kappa, cos_normal)

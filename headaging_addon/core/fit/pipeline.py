@@ -23,16 +23,19 @@ stiffness stage (a landmark still travelling at the lowest stiffness is less cer
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import landmarks as _lm
 from ..errors import HeadagingError
 from . import align as _align
 from . import masks as _masks
 from . import nicp as _nicp
 from . import prior as _prior
+from . import template as _template
 from .target import prepare_target
 from .template import MM_PER_UNIT, load_template
 
@@ -60,6 +63,14 @@ LIPS_STIFFNESS = 0.35
 #: the NICP's stiffness schedule with the prior (from its shape, lower at the end than
 #: :data:`.nicp.SCHEDULE`, which the fit without the prior keeps: there it would not converge)
 PRIOR_SCHEDULE = _nicp.SCHEDULE[:-1] + ((0.8, 0.10), (0.2, 0.08))
+#: iterations of every stage with the prior (each stage runs them all: see :func:`.nicp.register`)
+PRIOR_ITERATIONS = 6
+#: edge rings of data weight into the mouth pocket around the lips (3 elsewhere, see
+#: :mod:`.template`): deeper lip-margin vertices pair with the walls of a head's own mouth pocket
+#: where it has one, and pull the mouth corners back into it, the more so the finer it is sampled
+MOUTH_RINGS = 1
+#: template vertices within this distance (mm) of sto, ch_l or ch_r take :data:`MOUTH_RINGS`
+MOUTH_RADIUS_MM = 25.0
 COMMON_UNITS = {1.0: "m", 0.1: "dm", 0.01: "cm", 0.001: "mm", 0.0254: "in"}
 
 
@@ -120,6 +131,26 @@ def _prior_options():
     }
 
 
+@functools.lru_cache(maxsize=1)
+def mouth_weights():
+    """The template's data weights (4280,) with only :data:`MOUTH_RINGS` edge rings of the mouth
+    pocket kept within :data:`MOUTH_RADIUS_MM` of the mouth (sto, ch_l, ch_r); elsewhere as
+    :func:`.template.load_template` has them (3 rings)."""
+    template = load_template()
+    with np.load(_template.TEMPLATE_PATH) as data:
+        vis = data["visibility"].astype(np.float64)
+    mirror = _lm.mirror_vertex_map(template.V + template.offset, tol=1e-4)
+    shallow = _template._weights(vis, template.edges, mirror, rings=MOUTH_RINGS)
+    near = np.zeros(template.n, dtype=bool)
+    for name in ("sto", "ch_l", "ch_r"):
+        near |= np.linalg.norm(template.V - template.V[template.landmarks[name]], axis=1) < (
+            MOUTH_RADIUS_MM / MM_PER_UNIT
+        )
+    weights = np.where(near, np.minimum(template.weights, shallow), template.weights)
+    weights.flags.writeable = False
+    return weights
+
+
 def _seed_vertices(template, seeds_tf):
     return {template.landmarks[k]: p for k, p in seeds_tf.items()}
 
@@ -168,7 +199,7 @@ def fit_landmarks(
             prior = False
         else:
             sim = shaped.similarity
-            template = dataclasses.replace(template, V=shaped.V)
+            template = dataclasses.replace(template, V=shaped.V, weights=mouth_weights())
     local = target.transformed(1.0 / sim.scale, sim.R.T, -sim.R.T @ sim.t / sim.scale)
     seeds_tf = {k: sim.inverse_apply(p) for k, p in seeds.items()}
     res = _nicp.register(
@@ -178,10 +209,12 @@ def fit_landmarks(
         schedule=schedule or (PRIOR_SCHEDULE if prior else _nicp.SCHEDULE),
         reuse=reuse,
         **(_prior_options() if prior else {"kappa": 1.0}),
+        **({"max_iterations": PRIOR_ITERATIONS, "min_iterations": PRIOR_ITERATIONS} if prior else {}),
     )
     report["nonrigid"] = {"stages": res.stages, "converged": bool(res.converged)}
-    face = template.face_region & (template.weights > 0)
-    coverage = float(res.matched[face].mean())
+    # the template's own data weights: the mouth's (:func:`mouth_weights`) count a pair found too
+    face = template.face_region & (load_template().weights > 0)
+    coverage = float(res.paired[face].mean())
     report["face_coverage"] = round(coverage, 4)
     if coverage < NOT_A_HEAD_COVERAGE:
         raise FitError(
