@@ -74,13 +74,13 @@ def test_mouth_corners_hold_on_a_finely_sampled_head(fine_fit, monkeypatch):
 
 
 def test_ears_do_not_follow_a_change_at_the_mouth(monkeypatch):
-    """female_old's ear landmarks with 1 or 3 mouth rings: within 0.9 mm of each other (measured
-    0.64 mm; with a stage ending once 90 % of the vertices settle, 1.23 mm: the lobe jumped, sba
-    4.8 -> 6.0 mm)."""
+    """female_old's ear landmarks with 1 or 3 mouth rings: within 0.5 mm of each other (measured
+    0.0003 mm; 0.64 mm with 4 iterations a stage; with a stage ending once 90 % of the vertices
+    settle, 1.23 mm: the lobe jumped, sba 4.8 -> 6.0 mm)."""
     one, _ = _fit("female_old", FEMALE)
     three, _ = _fit("female_old", FEMALE, monkeypatch, rings=3)
     moved = [
         np.linalg.norm(np.subtract(one.landmarks[k]["position"], three.landmarks[k]["position"]))
         for k in EARS
     ]
-    assert 1000.0 * max(moved) < 0.9
+    assert 1000.0 * max(moved) < 0.5

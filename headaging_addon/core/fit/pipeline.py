@@ -64,7 +64,7 @@ LIPS_STIFFNESS = 0.35
 #: :data:`.nicp.SCHEDULE`, which the fit without the prior keeps: there it would not converge)
 PRIOR_SCHEDULE = _nicp.SCHEDULE[:-1] + ((0.8, 0.10), (0.2, 0.08))
 #: iterations of every stage with the prior (each stage runs them all: see :func:`.nicp.register`)
-PRIOR_ITERATIONS = 4
+PRIOR_ITERATIONS = 6
 #: edge rings of data weight into the mouth pocket around the lips (3 elsewhere, see
 #: :mod:`.template`): deeper lip-margin vertices pair with the walls of a head's own mouth pocket
 #: where it has one, and pull the mouth corners back into it, the more so the finer it is sampled
