@@ -135,8 +135,8 @@ def register(
     already in the template frame). ``seeds``: ``{vertex index: (3,) target point}``.
 
     Returns :class:`NicpResult`. ``eps``: stop a stage when 90 % of the vertices moved less than this
-    (template units, 5e-4 dm = 0.05 mm) in an iteration, after ``min_iterations`` at least;
-    ``max_iterations`` per stage (``min_iterations = max_iterations``: every stage runs as many
+    (template units, 5e-4 dm = 0.05 mm) in an iteration, after ``min_iterations`` at least (an int,
+    or one per stage); ``max_iterations`` per stage (``min_iterations = max_iterations``: a stage runs as many
     iterations whatever the head, so a part still moving when most have settled, such as an ear
     rim, does not stop wherever a change elsewhere happens to end the stage).
     ``symmetric``: add the target-to-template pairs (:func:`_pull_back`); ``lam``, ``kappa``: see
@@ -161,8 +161,10 @@ def register(
     start_of_stage, moved = P.copy(), np.inf
     order = _block_order(template)
     pairing = {"symmetric": symmetric, "lam": lam, "kappa": kappa, "cos_normal": cos_normal}
-    options = dict(pairing, eps=eps, max_iterations=max_iterations, min_iterations=min_iterations)
-    for alpha, tau in schedule:
+    options = dict(pairing, eps=eps, max_iterations=max_iterations)
+    minimum = np.broadcast_to(np.asarray(min_iterations, dtype=np.int64), (len(schedule),))
+    for stage, (alpha, tau) in enumerate(schedule):
+        options["min_iterations"] = int(minimum[stage])
         Ks = K if K_extra is None else K + K_extra / (alpha * alpha)
         b2 = (10.0 * beta * alpha / schedule[0][0]) ** 2 if len(seed_idx) else 0.0
         seed_rhs = _seed_rhs(d, seed_idx, seed_pos, b2, n) if len(seed_idx) else 0.0

@@ -63,8 +63,11 @@ LIPS_STIFFNESS = 0.35
 #: the NICP's stiffness schedule with the prior (from its shape, lower at the end than
 #: :data:`.nicp.SCHEDULE`, which the fit without the prior keeps: there it would not converge)
 PRIOR_SCHEDULE = _nicp.SCHEDULE[:-1] + ((0.8, 0.10), (0.2, 0.08))
-#: iterations of every stage with the prior (each stage runs them all: see :func:`.nicp.register`)
+#: most iterations of a stage with the prior, and the least of each stage: the last four (the
+#: lower stiffnesses, where the ears' rims still move when the rest has settled) run them all
+#: (see :func:`.nicp.register`); the first two, almost rigid, stop once settled
 PRIOR_ITERATIONS = 6
+PRIOR_MIN_ITERATIONS = (1, 1, 6, 6, 6, 6)
 #: edge rings of data weight into the mouth pocket around the lips (3 elsewhere, see
 #: :mod:`.template`): deeper lip-margin vertices pair with the walls of a head's own mouth pocket
 #: where it has one, and pull the mouth corners back into it, the more so the finer it is sampled
@@ -209,7 +212,7 @@ def fit_landmarks(
         schedule=schedule or (PRIOR_SCHEDULE if prior else _nicp.SCHEDULE),
         reuse=reuse,
         **(_prior_options() if prior else {"kappa": 1.0}),
-        **({"max_iterations": PRIOR_ITERATIONS, "min_iterations": PRIOR_ITERATIONS} if prior else {}),
+        **({"max_iterations": PRIOR_ITERATIONS, "min_iterations": PRIOR_MIN_ITERATIONS} if prior else {}),
     )
     report["nonrigid"] = {"stages": res.stages, "converged": bool(res.converged)}
     # the template's own data weights: the mouth's (:func:`mouth_weights`) count a pair found too
