@@ -5,7 +5,7 @@ the mouth pocket (3 elsewhere): deeper lip-margin vertices paired with the walls
 own mouth pocket and pulled the mouth corners back into it, the more so the finer the head was
 sampled (asian_male at decimation 0.5: ch 6.1 mm). Every NICP stage runs its
 :data:`pipeline.PRIOR_ITERATIONS`, so the ears' result does not hang on where a change elsewhere
-happened to end a stage (the first two, almost rigid, stop once settled). Heads from ``tests/data`` (see test_fit.py), fitted leave one out.
+happened to end a stage (the first three stop once settled). Heads from ``tests/data`` (see test_fit.py), fitted leave one out.
 """
 
 import numpy as np
@@ -65,7 +65,7 @@ def test_every_stage_runs_its_iterations(fine_fit):
     least = pipeline.PRIOR_MIN_ITERATIONS
     assert len(stages) == len(pipeline.PRIOR_SCHEDULE) == len(least)
     assert all(m <= s["iterations"] <= pipeline.PRIOR_ITERATIONS for s, m in zip(stages, least))
-    assert [s["iterations"] for s in stages[2:]] == [pipeline.PRIOR_ITERATIONS] * (len(stages) - 2)
+    assert [s["iterations"] for s in stages[3:]] == [pipeline.PRIOR_ITERATIONS] * (len(stages) - 3)
 
 
 def test_mouth_corners_hold_on_a_finely_sampled_head(fine_fit, monkeypatch):

@@ -63,11 +63,11 @@ LIPS_STIFFNESS = 0.35
 #: the NICP's stiffness schedule with the prior (from its shape, lower at the end than
 #: :data:`.nicp.SCHEDULE`, which the fit without the prior keeps: there it would not converge)
 PRIOR_SCHEDULE = _nicp.SCHEDULE[:-1] + ((0.8, 0.10), (0.2, 0.08))
-#: most iterations of a stage with the prior, and the least of each stage: the last four (the
-#: lower stiffnesses, where the ears' rims still move when the rest has settled) run them all
-#: (see :func:`.nicp.register`); the first two, almost rigid, stop once settled
+#: most iterations of a stage with the prior, and the least of each stage: the last three (the
+#: lowest stiffnesses, where the ears' rims still move when the rest has settled) run them all
+#: (see :func:`.nicp.register`); the first three stop once settled
 PRIOR_ITERATIONS = 6
-PRIOR_MIN_ITERATIONS = (1, 1, 6, 6, 6, 6)
+PRIOR_MIN_ITERATIONS = (1, 1, 1, 6, 6, 6)
 #: edge rings of data weight into the mouth pocket around the lips (3 elsewhere, see
 #: :mod:`.template`): deeper lip-margin vertices pair with the walls of a head's own mouth pocket
 #: where it has one, and pull the mouth corners back into it, the more so the finer it is sampled
