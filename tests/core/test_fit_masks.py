@@ -18,9 +18,8 @@ from headaging_addon.core.fit.template import load_template
 from headaging_addon.core.objfile import read_obj
 
 DATA = Path(__file__).resolve().parents[1] / "data"
-#: least overlap (intersection over union of the vertices above 0.5) with the true masks; eyelids
-#: measured 0.749 on male_old (a vertex or two of a small region), 0.96 on asian_male
-MIN_IOU = {"face": 0.9, "lips": 0.7, "eyelids": 0.74, "ears": 0.9}
+#: least overlap (intersection over union of the vertices above 0.5) with the true masks
+MIN_IOU = {"face": 0.9, "lips": 0.7, "eyelids": 0.75, "ears": 0.9}
 
 
 def test_masks_are_the_four_hm08_regions_symmetric_left_right():
