@@ -180,8 +180,8 @@ def test_worst_error_with_the_shipped_prior(fits):
 
 def test_remeshed_heads_landmark_worst_error_leave_one_out(fits_leave_one_out):
     """Issue 12's target, worst <= 5 mm on every head, with the prior that lacks the head's own
-    keys. Measured median / worst mm: female_young 0.81 / 4.64 (g), male_old 0.78 / 4.16 (go),
-    asian_male 1.05 / 4.90 (ch), male_young 0.45 / 2.61 (g), female_old 0.61 / 4.82 (sba). The
+    keys. Measured median / worst mm: female_young 0.80 / 4.65 (g), male_old 0.77 / 4.20 (go),
+    asian_male 0.97 / 4.40 (tr), male_young 0.46 / 2.62 (g), female_old 0.69 / 4.42 (g). The
     same heads sampled otherwise do not all hold it (test_fit_sampling.py)."""
     assert max(worst_mm(fits_leave_one_out, name) for name in HEADS) <= 5.0
 

@@ -3,9 +3,10 @@
 Two heads of ``tests/data`` are two of the sampling check's variants (``tools/make_fit_test_heads.py
 sampling``): female_old decimated coarser (ratio 0.18) and asian_male finer (0.5) than the heads
 the fit was developed on, turned and moved otherwise. Each is fitted with the prior less both
-keys of its ethnicity and gender (leave one out). The median holds; the worst error does not yet: the ear lobe (female_old,
-sba / pa) and the mouth corners (asian_male, ch) move with the sampling, which is issue 12's open
-part, so that check is a strict expected failure (it fails the suite once the fit meets it).
+keys of its ethnicity and gender (leave one out). The median holds, and asian_male_fine's worst too since the
+mouth weights (its mouth corners were 6.08 mm); the worst error does not yet hold on female_old's
+coarse ear lobe (sba / pa move with the sampling), which is issue 12's open part, so that check is
+a strict expected failure (it fails the suite once the fit meets it).
 """
 
 import numpy as np
@@ -35,14 +36,14 @@ def resampled_errors():
 
 @pytest.mark.parametrize("name", RESAMPLED)
 def test_resampled_heads_landmark_median_error(resampled_errors, name):
-    """Median <= 2 mm (measured female_old_coarse 0.64, asian_male_fine 1.25)."""
+    """Median <= 2 mm (measured female_old_coarse 0.75, asian_male_fine 0.95)."""
     assert np.median(list(resampled_errors[name].values())) <= 2.0
 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 12 open: ear lobe and mouth-corner errors depend on the sampling "
-    "(measured worst female_old_coarse 6.56 mm pa, asian_male_fine 6.08 mm ch)",
+    reason="issue 12 open: the old ear lobe's error depends on the sampling "
+    "(measured worst female_old_coarse 7.34 mm sba_r; asian_male_fine 4.40 mm tr)",
 )
 def test_resampled_heads_landmark_worst_error(resampled_errors):
     """Issue 12's worst <= 5 mm on the heads sampled otherwise."""
@@ -51,7 +52,7 @@ def test_resampled_heads_landmark_worst_error(resampled_errors):
 
 def test_resampled_heads_fail_only_where_the_sampling_moves_the_fit(resampled_errors):
     """Every landmark but those of the ears and the mouth corners within 5 mm: the open part of
-    the issue is confined to them (measured worst elsewhere: female_old_coarse 4.50 g, asian_male_fine 4.43 tr)."""
+    the issue is confined to them (measured worst elsewhere: female_old_coarse 4.53 g, asian_male_fine 4.40 tr)."""
     unstable = {"sba_l", "sba_r", "pa_l", "pa_r", "sa_l", "sa_r", "ch_l", "ch_r"}
     for err in resampled_errors.values():
         assert max(v for k, v in err.items() if k not in unstable) <= 5.0
