@@ -201,10 +201,10 @@ def test_many_overlapping_bands_stay_conforming(planned, width):
     T = aging.plan.face_verts.reshape(-1, 3)
     area = np.linalg.norm(np.cross(V2[T[:, 1]] - V2[T[:, 0]], V2[T[:, 2]] - V2[T[:, 0]]), axis=1)
     assert area.min() > 0
-    # measured: 15272 (width 0.015) and 4345 (0.08) vertices with the shading rows (10987 and 3112
-    # before them), the bisection 325553 and 16041
+    # measured: 13859 (width 0.015) and 4485 (0.08) vertices with the graded transition ring (15272
+    # and 4345 before it, 10987 and 3112 before the shading rows), the bisection 325553 and 16041
     assert aging.plan.n_new_verts < (40_000 if width < 0.05 else 8_000)
-    assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.285 and 0.90
+    assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.305 and 0.794
 
 
 def test_crossing_wrinkles_combine_by_the_larger_erosion(planned):
@@ -258,7 +258,7 @@ def test_one_line_at_two_widths_is_cut_as_one_field(planned):
     fv2, fs2 = refine.apply_faces(aging.plan, m.face_verts, m.face_starts)
     _, _, counts = cmesh.unique_edges(fv2, fs2)
     assert counts.max() == 2
-    assert aging.plan.n_new_verts < 2500  # measured 1550
+    assert aging.plan.n_new_verts < 2500  # measured 1898 (1550 before the graded transition ring)
 
 
 def _ten_at_two_widths():
@@ -282,8 +282,10 @@ def test_overlapping_wide_bands_of_different_lines_are_cut_aligned(planned):
     _, _, counts = cmesh.unique_edges(fv2, fs2)
     _, _, base = cmesh.unique_edges(m.face_verts, m.face_starts)
     assert counts.max() == 2 and (counts == 1).sum() == (base == 1).sum()
-    assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.227
-    assert aging.plan.n_new_verts < 10_000  # measured 9545 with the shading rows (7665 before them)
+    assert aging.plan.stats["min_angle_after_deg"] >= 0.2  # measured 0.247
+    assert (
+        aging.plan.n_new_verts < 10_000
+    )  # measured 8967 with the graded transition ring (9545 before it, 7665 before the shading rows)
 
 
 def test_cut_defect_names_repeated_corners_and_doubled_edges(planned):

@@ -137,7 +137,7 @@ def test_presets_on_the_sample_head_are_cut_without_defect_or_fallback(hm08_dir,
     V2 = assert_usable(m, aging)
     # measured 0.356 degrees (0.034 before the faces across a jump of the row field were left out)
     assert smallest_angle(aging.plan, V2) >= 0.2
-    # measured 20,716 and 20,292 (20,688 and 20,285 before the exact row roots, 16,174 before the rows for the shading beyond the crest); the
+    # measured 21,759 and 21,142 (20,716 and 20,292 before the graded transition ring, 16,174 before the rows for the shading beyond the crest); the
     # bisection adds 107,976: at most a quarter of it
     assert aging.plan.n_new_verts < 27_000
 
