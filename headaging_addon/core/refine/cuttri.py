@@ -31,6 +31,8 @@ def no_flat_triangulations(P, pn):
     tri, at_r, at_m = _chords(w)
     Pt = np.ascontiguousarray(P[:, tri.reshape(-1)].reshape(m, -1, 3, 3).transpose(3, 2, 1, 0))
     quality = corner_angles(Pt.reshape(3, 3, -1)).min(axis=1).reshape(len(tri), m).T  # (m, t)
+    if w == 4 and (pn == 4).all():
+        return _quads(quality, on)
     best = np.full((m, w, w), np.inf)  # best[:, i, j]: of the chord (i, j); (a side: no limit)
     choice = np.full((m, w, w), -1, np.int64)
     top_span = int(pn.max())  # (chords no polygon has are not looked at)
@@ -46,6 +48,23 @@ def no_flat_triangulations(P, pn):
         best[:, i[:, 0], j[:, 0]] = top
         choice[:, i[:, 0], j[:, 0]] = np.where(top > -1.0, arg + i.T + 1, -1)
     return _collect(choice, pn, w)
+
+
+def _quads(quality, on):
+    """The dynamic programme of :func:`no_flat_triangulations` on quads (``w = pn = 4``), in closed form:
+    ``quality`` (m, 4) the smallest angles of the triangles (0,1,2), (0,1,3), (0,2,3), (1,2,3), ``on``
+    (m, 4) the corners' run bits; (m, 2, 3) the two triangles of the diagonal (1, 3) or (0, 2)."""
+    b02 = np.where((on[:, 0] & on[:, 2] & on[:, 1]) != 0, -1.0, quality[:, 0])  # best of chord (0, 2)
+    b13 = np.where((on[:, 1] & on[:, 3] & on[:, 2]) != 0, -1.0, quality[:, 3])  # and of (1, 3)
+    q = np.stack([np.minimum(quality[:, 1], b13), np.minimum(quality[:, 2], b02)], axis=1)
+    q = np.where((on[:, :1] & on[:, 3:] & on[:, 1:3]) != 0, -1.0, q)
+    second = np.argmax(q, axis=1) == 1  # (the first of the largest: the diagonal (1, 3) on ties)
+    if not ((q.max(axis=1) > -1.0) & (np.where(second, b02, b13) > -1.0)).all():
+        raise MeshError("a piece of the transition ring cannot be triangulated (degenerate)")
+    return np.where(second[:, None, None], _QUAD_SPLITS[1], _QUAD_SPLITS[0])
+
+
+_QUAD_SPLITS = np.array([[[0, 1, 3], [1, 2, 3]], [[0, 1, 2], [0, 2, 3]]], np.int64)
 
 
 def _collect(choice, pn, w):
