@@ -211,15 +211,24 @@ def split_long_sides(work):
     # (and none shorter than 1.4 of the spacing at its ends: no point, :func:`_graded_splits`)
     keep = ~(work.on_line[lo[g]] & work.on_line[hi[g]]) & (1.4 * np.minimum(s_lo, s_hi) <= L[g])
     grp = np.cumsum(first) - 1
-    m = np.flatnonzero(keep[grp])
+    m = np.flatnonzero(keep[grp])  # (a side shorter than LONG_SIDE of its polygon's longest: short)
     share = np.full(len(lo), np.inf)
-    share[m] = _share(Xf, side, step, valid, q[m], at[m], after[m], L[m], width)
-    # only the long sides of their polygons (short ones between close crossings stay whole)
-    s_lo = np.where(keep & (np.minimum.reduceat(share, g) >= LONG_SIDE), s_lo, np.inf)
+    share[m] = L[m] / side.reshape(-1, width).max(axis=1)[q[m]]
+    keep &= np.minimum.reduceat(share, g) >= LONG_SIDE
     far = L[g] > REACH_GROW * getattr(work, "grade_scale", np.inf)
-    count, uu = _graded_splits(L[g], s_lo, s_hi, np.where(far, GROWTH_FAR, GROWTH))
+    count, uu = _graded_splits(L[g], np.where(keep, s_lo, np.inf), s_hi, np.where(far, GROWTH_FAR, GROWTH))
     if not count.sum():
         return p[:0]
+    # only the long sides of their polygons (short ones between close crossings stay whole; each
+    # side's splits are its own, so they are made first and dropped where the side is short)
+    m = np.flatnonzero((count > 0)[grp])
+    share = np.full(len(lo), np.inf)
+    share[m] = _share(Xf, side, step, valid, q[m], at[m], after[m], L[m], width)
+    short = (count > 0) & ~(np.minimum.reduceat(share, g) >= LONG_SIDE)
+    if short.any():
+        uu, count = uu[~np.repeat(short, count)], np.where(short, 0, count)
+        if not count.sum():
+            return p[:0]
     holders = arrays.sorted_unique(p[q[(count > 0)[np.cumsum(first) - 1]]])
     r = np.repeat(g, count)
     cw_a, cw_b = pcw.reshape(-1, 4)[at[r]], pcw.reshape(-1, 4)[after[r]]
@@ -257,6 +266,10 @@ def _graded_splits(L, s0, s1, G):
     Returns ``(count (g,), fractions (count.sum(),) in (0, 1), segment by segment, increasing)``."""
     # (h >= min(s0, s1): fewer than 1.5 steps, no point, where L / min(s0, s1) < 1.4)
     g = np.flatnonzero(np.isfinite(s0) & (1.4 * np.minimum(s0, s1) <= L))
+    # (nor where F(L) < 1.5 surely: h >= s + G min(x, L - x), s = min(s0, s1), whose 1 / h integrates to
+    # 2 / G ln(1 + G L / 2s), and the trapezoids exceed the integral by at most 2 L / 64 s)
+    s = np.minimum(s0[g], s1[g])
+    g = g[~(2.0 / G[g] * np.log1p(G[g] * L[g] / (2.0 * s)) + L[g] / (32.0 * s) < 1.45)]
     count = np.zeros(len(L), np.int64)
     if not len(g):
         return count, np.zeros(0)
