@@ -76,7 +76,7 @@ def beyond_rows(work, rows):
         return p[:0]
     pn, pv = work.pn[p], work.pv[p]
     valid = np.arange(pv.shape[1])[None, :] < pn[:, None]
-    ids, inv = np.unique(pv[valid], return_inverse=True)
+    ids, inv = arrays.unique_inverse(pv[valid])
     phi = np.full(valid.shape, np.nan)
     phi[valid] = np.asarray(rows.phi(work.X(ids)), np.float64)[inv]
     lo = levels[0] + 0.5 * (levels[1] - levels[0])
@@ -243,7 +243,7 @@ def _share(Xf, side, step, valid, q, at, after, L, width):
     """(k,) the sides ``at`` -> ``after`` (flat slots of polygons ``q``, lengths ``L``) as parts of their
     polygons: of the longest side, and the polygon's height over it in units of its length over
     :data:`WIDE` (the smaller); 0 beside a corner sharper than :data:`END_ANGLE` (slivers)."""
-    host, hq = np.unique(q, return_inverse=True)
+    host, hq = arrays.unique_inverse(q)
     Xh = Xf.reshape(-1, width, 3)[host]
     d = np.where(valid[host][:, :, None], Xh - Xh[:, :1], 0.0)
     area = 0.5 * np.linalg.norm(np.cross(d[:, :-1], d[:, 1:]).sum(axis=1), axis=1)[hq]
