@@ -57,7 +57,7 @@ def cut_to_rows(work, fields, b, max_new):
         half = 0.5 * (float(field.levels[-1]) - float(field.levels[0]))
         work.grade_scale = min(getattr(work, "grade_scale", np.inf), half)
     rows = fields[b - 1] if b and fields[b - 1].constrain and not field.constrain else None
-    held, start = (beyond_rows(work, rows) if rows is not None else None), len(work.pos)
+    held, start = (beyond_rows(work, rows, field.faces) if rows is not None else None), len(work.pos)
     if held is not None:
         work.palive[held] = False
     work.cut(field, max_new)
@@ -66,11 +66,12 @@ def cut_to_rows(work, fields, b, max_new):
         take_in_crossings(work, held, start)
 
 
-def beyond_rows(work, rows):
-    """The alive working polygons (ids) that lie beyond the outermost levels of the field ``rows``
-    (every corner within half the last gap of the first level or below it, or of the last or above,
-    and one farther than that gap): the pieces between a band's last row and its faces' rims."""
-    p = np.flatnonzero(work.palive)
+def beyond_rows(work, rows, faces):
+    """The alive working polygons (ids) of the base ``faces`` (sorted; those the next cut may cut)
+    that lie beyond the outermost levels of the field ``rows`` (every corner within half the last
+    gap of the first level or below it, or of the last or above, and one farther than that gap):
+    the pieces between a band's last row and its faces' rims."""
+    p = np.flatnonzero(work.palive & arrays.in_sorted(work.psrc, np.asarray(faces, np.int64)))
     levels = np.asarray(rows.levels, np.float64)
     if not len(p) or len(levels) < 2:
         return p[:0]
