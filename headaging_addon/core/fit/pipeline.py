@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import landmarks as _lm
 from ..errors import HeadagingError
 from . import align as _align
 from . import masks as _masks
@@ -140,10 +139,7 @@ def mouth_weights():
     pocket kept within :data:`MOUTH_RADIUS_MM` of the mouth (sto, ch_l, ch_r); elsewhere as
     :func:`.template.load_template` has them (3 rings)."""
     template = load_template()
-    with np.load(_template.TEMPLATE_PATH) as data:
-        vis = data["visibility"].astype(np.float64)
-    mirror = _lm.mirror_vertex_map(template.V + template.offset, tol=1e-4)
-    shallow = _template._weights(vis, template.edges, mirror, rings=MOUTH_RINGS)
+    shallow = _template.data_weights(template.visibility, template.edges, rings=MOUTH_RINGS)
     near = np.zeros(template.n, dtype=bool)
     for name in ("sto", "ch_l", "ch_r"):
         near |= np.linalg.norm(template.V - template.V[template.landmarks[name]], axis=1) < (

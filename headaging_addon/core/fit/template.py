@@ -40,6 +40,7 @@ class Template:
     boundary: np.ndarray  # (n,) bool, on the neck cut
     landmarks: dict  # name -> vertex index
     face_region: np.ndarray  # (n,) bool, the face (between the ears, below the brow ridge band)
+    visibility: np.ndarray  # (n,) float64 ray visibility, averaged with the mirror vertex's
 
     @property
     def n(self):
@@ -50,13 +51,18 @@ class Template:
         return names, np.array([self.landmarks[k] for k in names], dtype=np.int64)
 
 
-def _weights(visibility, edges, mirror, rings=3):
-    """Data weight (n,): 1 on the visible skin and up to ``rings`` edges into the pockets (the lid
-    and lip margins), 0 deeper. Visibility is averaged with the mirror vertex's first (hm08 is
-    symmetric; the ray sample is not)."""
+def _symmetric(visibility, mirror):
+    """Visibility (n,) averaged with the mirror vertex's (hm08 is symmetric; the ray sample is not)."""
     vis = np.asarray(visibility, dtype=np.float64)
     ok = mirror >= 0
-    vis = np.where(ok, 0.5 * (vis + vis[np.where(ok, mirror, 0)]), vis)
+    return np.where(ok, 0.5 * (vis + vis[np.where(ok, mirror, 0)]), vis)
+
+
+def data_weights(visibility, edges, rings=3):
+    """Data weight (n,): 1 on the visible skin (``visibility`` (n,) >= 0.3, as
+    :attr:`Template.visibility`) and up to ``rings`` edges ``edges`` (e, 2) into the pockets (the
+    lid and lip margins), 0 deeper."""
+    vis = np.asarray(visibility, dtype=np.float64)
     seen = vis >= 0.3
     n = len(vis)
     for _ in range(rings):
@@ -85,8 +91,9 @@ def load_template(path=TEMPLATE_PATH):
     # the face: in front of the tragi, between the brow (sci) and below the chin (gn)
     front = V[:, 2] > 0.5 * (P["t_l"][2] + P["prn"][2])
     band = (V[:, 1] < P["sci_l"][1] + 0.25) & (V[:, 1] > P["gn"][1] - 0.1)
-    weights = _weights(vis, E, lm.mirror_vertex_map(V + offset, tol=1e-4))
-    for arr in (V, fv, fs, E, boundary):
+    vis = _symmetric(vis, lm.mirror_vertex_map(V + offset, tol=1e-4))
+    weights = data_weights(vis, E)
+    for arr in (V, fv, fs, E, boundary, vis):
         arr.flags.writeable = False
     return Template(
         V=V,
@@ -98,4 +105,5 @@ def load_template(path=TEMPLATE_PATH):
         boundary=boundary,
         landmarks=marks,
         face_region=front & band,
+        visibility=vis,
     )
