@@ -22,7 +22,7 @@ from functools import lru_cache
 import numpy as np
 
 from .. import arrays
-from .cutfix import _triangulate
+from .cuttri import no_flat_triangulations
 from .faces import corner_angles
 
 K = 48  # the most corners a piece may have
@@ -296,26 +296,13 @@ def edge_roots(work, lo, hi, plo, phi_, level, levels):
     return np.where(worse[side], guess, u)
 
 
-def _no_flat_triangles(P):
-    """(k - 2, 3) corner places of a triangulation of the convex polygon ``P`` (k, 3) with the largest
-    smallest angle and no triangle with its corners on one straight run of sides (corners in line
-    there: every fan of a polygon with such runs on two sides has a flat triangle)."""
-    d = np.roll(P, -1, axis=0) - P  # side j: from corner j to corner j + 1
-    before = np.roll(d, 1, axis=0)
-    turn = np.linalg.norm(np.cross(before, d), axis=1)
-    bend = turn > 1e-9 * np.linalg.norm(before, axis=1) * np.linalg.norm(d, axis=1)
-    side = np.cumsum(bend)  # a side after a bend starts a new run (before the first: the last run)
-    side = np.where(side == 0, side[-1], side)
-    return np.asarray(_triangulate(P, side.tolist()), np.int64)
-
-
 def best_fans(positions, pv, pn, pcw, angles=False):
     """Triangles of the convex polygons ``pv`` (m, K), ``pn`` corners: for each, the fan from one of its
     corners whose smallest angle is largest (the first on ties); where every fan has a flat triangle
-    (corners in line on two of its sides, :data:`FLAT_FAN`), :func:`_no_flat_triangles` instead;
+    (corners in line on two of its sides, :data:`FLAT_FAN`), :func:`.cuttri.no_flat_triangulations` instead;
     ``positions(ids) -> (k, 3)``. Returns ``(tv (t, 3), tcw (t, 3, 4), owner (t,))``, and with
     ``angles`` also (t,) each triangle's smallest angle in radians where the fans measured it (nan
-    for the triangles taken whole and those of :func:`_no_flat_triangles`)."""
+    for the triangles taken whole and those of :func:`.cuttri.no_flat_triangulations`)."""
     tv, tcw, owner, tmin = [], [], [], []
     for k in np.unique(pn).tolist():
         r = np.flatnonzero(pn == k)
@@ -334,9 +321,10 @@ def best_fans(positions, pv, pn, pcw, angles=False):
         pick = np.argmax(best, axis=1)
         corners = fans[pick]  # (len(r), k - 2, 3)
         chosen = fan_q[np.arange(len(r)), pick]  # (a triangle's angles do not depend on its first corner)
-        for row in np.flatnonzero(best.max(axis=1) < FLAT_FAN).tolist():
-            corners[row] = _no_flat_triangles(P[row])
-            chosen[row] = np.nan
+        flat = np.flatnonzero(best.max(axis=1) < FLAT_FAN)
+        if len(flat):
+            corners[flat] = no_flat_triangulations(P[flat], np.full(len(flat), k))
+            chosen[flat] = np.nan
         tv.append(np.take_along_axis(pv[r, :k], corners.reshape(len(r), -1), axis=1).reshape(-1, 3))
         at = (r[:, None] * pcw.shape[1] + corners.reshape(len(r), -1)).reshape(-1)
         tcw.append(np.take(pcw.reshape(-1, 4), at, axis=0).reshape(-1, 3, 4))

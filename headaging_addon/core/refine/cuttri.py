@@ -4,7 +4,7 @@ The rule is :func:`.cutfix._triangulate`'s, run for every polygon of one corner 
 dynamic programming over the chords ``(i, j)`` of the corners in order, the triangle ``(i, m, j)``
 taken for the largest smallest angle of it and the best triangulations of ``(i, m)`` and ``(m, j)``
 (the first ``m`` on ties), no triangle with its three corners on one straight run of sides. The
-runs are those of :func:`.cutpoly._no_flat_triangles`: a side starts a new run where the boundary
+runs: a side starts a new run where the boundary
 bends (the cross product of the sides at a corner above ``1e-9`` of their lengths' product).
 """
 
